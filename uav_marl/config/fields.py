@@ -1,0 +1,113 @@
+"""Declarative field ranges and the validation every config section shares.
+
+Each numeric field carries its allowed range in the dataclass field metadata, so the
+range is written once and used by validation, error messages and the docs alike.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import types
+import typing
+from typing import Any, ClassVar, Literal, get_args, get_origin
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, of the wrong type, or out of its allowed range."""
+
+
+def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
+            le: float | None = None, lt: float | None = None) -> Any:
+    """A dataclass field with an allowed numeric range (None: unbounded on that side)."""
+    return dataclasses.field(default=default, metadata={"ge": ge, "gt": gt, "le": le, "lt": lt})
+
+
+def describe_range(meta: typing.Mapping[str, Any]) -> str:
+    """Human-readable range such as '>= 0 and < 1' from field metadata."""
+    parts = [f"{op} {meta[key]:g}" for key, op in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"))
+             if meta.get(key) is not None]
+    return " and ".join(parts)
+
+
+def _in_range(value: float, meta: typing.Mapping[str, Any]) -> bool:
+    checks = (("ge", lambda v, b: v >= b), ("gt", lambda v, b: v > b),
+              ("le", lambda v, b: v <= b), ("lt", lambda v, b: v < b))
+    return all(meta.get(key) is None or ok(value, meta[key]) for key, ok in checks)
+
+
+def _is_point_tuple(tp: Any) -> bool:
+    return get_origin(tp) is tuple and get_args(tp) == (tuple[float, float], ...)
+
+
+def _coerce(path: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> Any:
+    """Return `value` converted to the field type `tp`, or raise ConfigError naming `path`."""
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(path, value, options[0], meta)
+    if origin is Literal:
+        allowed = get_args(tp)
+        if value not in allowed:
+            raise ConfigError(f"{path}: got {value!r}; allowed: {', '.join(map(repr, allowed))}")
+        return value
+    if tp is bool:
+        if not isinstance(value, (bool,)):
+            raise ConfigError(f"{path}: got {value!r}; expected true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise ConfigError(f"{path}: got {value!r}; expected an integer {describe_range(meta)}".rstrip())
+        value = int(value)
+        if not _in_range(value, meta):
+            raise ConfigError(f"{path}: got {value}; allowed: an integer {describe_range(meta)}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ConfigError(f"{path}: got {value!r}; expected a number {describe_range(meta)}".rstrip())
+        value = float(value)
+        if not math.isfinite(value) or not _in_range(value, meta):
+            raise ConfigError(f"{path}: got {value:g}; allowed: a finite number {describe_range(meta)}".rstrip())
+        return value
+    if _is_point_tuple(tp):
+        try:
+            points = tuple((float(p[0]), float(p[1])) for p in value if len(p) == 2)
+            ok = len(points) == len(value) and all(math.isfinite(c) for p in points for c in p)
+        except (TypeError, ValueError, IndexError):
+            ok = False
+        if not ok or isinstance(value, (str, bytes)):
+            raise ConfigError(f"{path}: got {value!r}; expected a list of finite [x, y] points")
+        return points
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, tp):
+            raise ConfigError(f"{path}: got {type(value).__name__}; expected {tp.__name__}")
+        return value
+    raise TypeError(f"unsupported config field type {tp!r} at {path}")  # a bug in the schema
+
+
+class Section:
+    """Mixin for a frozen config section: coerces, type-checks and range-checks every field.
+
+    Subclasses set ``section`` (the key under the top-level config) and may add cross-field
+    checks in ``_check``.
+    """
+
+    section: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            path = f"{self.section}.{f.name}" if self.section else f.name
+            value = _coerce(path, getattr(self, f.name), hints[f.name], f.metadata)
+            object.__setattr__(self, f.name, value)
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field checks; raise ConfigError naming the field."""
+
+    def fail(self, name: str, message: str) -> typing.NoReturn:
+        """Raise a ConfigError for field `name` of this section."""
+        raise ConfigError(f"{self.section}.{name}: {message}")

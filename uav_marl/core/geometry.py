@@ -1,0 +1,79 @@
+"""Planar geometry shared by the core: the action mapping, area clipping, reflection, discs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uav_marl.config import WorldConfig
+
+
+def clip(x: np.ndarray, low: np.ndarray | float, high: np.ndarray | float) -> np.ndarray:
+    """Elementwise clip; two ufunc calls are several times cheaper than np.clip on small arrays."""
+    return np.minimum(np.maximum(x, low), high)
+
+
+def action_to_move(actions: np.ndarray, r_max: float) -> np.ndarray:
+    """Map policy outputs in [-1, 1]^2 to displacements (SPEC section 2).
+
+    ``a[..., 0]`` maps linearly to the heading beta in [-180, 180) degrees (east = 0,
+    counter-clockwise) and ``a[..., 1]`` to the distance r in [0, r_max]. Out-of-range
+    values are clipped; callers reject non-finite actions before this.
+
+    Args:
+        actions: array (..., 2).
+        r_max: largest displacement (m).
+
+    Returns:
+        Displacements (..., 2) in metres, ``r (cos beta, sin beta)``.
+    """
+    a = clip(actions, -1.0, 1.0)
+    heading = np.pi * a[..., 0]
+    distance = (0.5 * r_max) * (a[..., 1] + 1.0)
+    moves = np.empty(a.shape)
+    moves[..., 0] = distance * np.cos(heading)
+    moves[..., 1] = distance * np.sin(heading)
+    return moves
+
+
+def move_to_action(moves: np.ndarray, r_max: float) -> np.ndarray:
+    """Inverse of `action_to_move`: the action that commands `moves` (longer moves are capped)."""
+    moves = np.asarray(moves, dtype=np.float64)
+    distance = np.minimum(np.hypot(moves[..., 0], moves[..., 1]), r_max)
+    heading = np.arctan2(moves[..., 1], moves[..., 0])
+    return np.stack((heading / np.pi, 2.0 * distance / r_max - 1.0), axis=-1)
+
+
+def area_bounds(world: WorldConfig, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners (2,) of the area shrunk by `margin`."""
+    low = np.array([world.x_min + margin, world.y_min + margin])
+    high = np.array([world.x_max - margin, world.y_max - margin])
+    return low, high
+
+
+def reflect(positions: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fold free-flight coordinates back into [low, high] as a point bouncing off the edges.
+
+    Works for any overshoot (a triangle wave), so a fast mover never escapes.
+
+    Returns:
+        (positions inside the box, direction signs +1/-1 relative to the unfolded motion).
+    """
+    span = high - low
+    unfolded = (positions - low) / span
+    bounces = np.floor(unfolded)
+    frac = unfolded - bounces
+    odd = np.mod(bounces, 2.0) == 1.0
+    folded = np.where(odd, high - frac * span, low + frac * span)
+    return folded, np.where(odd, -1.0, 1.0)
+
+
+def sample_disc(rng: np.random.Generator, shape: tuple[int, ...], radius: float) -> np.ndarray:
+    """Points uniform in a disc of `radius` around the origin, array shape + (2,)."""
+    r = radius * np.sqrt(rng.random(shape))
+    theta = 2.0 * np.pi * rng.random(shape)
+    return np.stack((r * np.cos(theta), r * np.sin(theta)), axis=-1)
+
+
+def unit_vector(angle_rad: np.ndarray) -> np.ndarray:
+    """(cos, sin) of angles, shape + (2,)."""
+    return np.stack((np.cos(angle_rad), np.sin(angle_rad)), axis=-1)

@@ -1,0 +1,114 @@
+"""Horizontal wind as the superposition of four switchable components (SPEC section 3).
+
+A whole episode of wind is sampled at reset, because it does not depend on what the UAVs
+do; the simulator then reads one row per step, and `wind_profile` draws the paper's Fig. 1
+with exactly the code the simulator uses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from uav_marl.config import WindConfig
+from uav_marl.core.geometry import unit_vector
+
+COMPONENTS = ("constant", "shear", "gust", "turbulence")
+
+
+@dataclass(frozen=True)
+class WindProfile:
+    """Wind velocity components over an episode, each of shape (steps, batch, 2) in m/s."""
+
+    constant: np.ndarray
+    shear: np.ndarray
+    gust: np.ndarray
+    turbulence: np.ndarray
+    direction_rad: np.ndarray
+    """Mean direction per world (batch,), radians from east."""
+
+    @property
+    def total(self) -> np.ndarray:
+        """The composite wind (steps, batch, 2) that moves the UAVs."""
+        return self.constant + self.shear + self.gust + self.turbulence
+
+
+def constant_envelope(config: WindConfig, t: np.ndarray) -> np.ndarray:
+    """Speed of the constant component at steps `t`: a linear ramp to |v0|, then flat."""
+    if not config.constant:
+        return np.zeros_like(t, dtype=np.float64)
+    ramp = np.ones_like(t, dtype=np.float64) if config.ramp_steps == 0 else np.minimum(1.0, t / config.ramp_steps)
+    return config.constant_speed * ramp
+
+
+def shear_envelope(config: WindConfig, t: np.ndarray) -> np.ndarray:
+    """Signed speed of the shear component: A sin(2 pi t / period)."""
+    if not config.shear:
+        return np.zeros_like(t, dtype=np.float64)
+    return config.shear_amplitude * np.sin(2.0 * np.pi * t / config.shear_period)
+
+
+def gust_envelope(config: WindConfig, t: np.ndarray) -> np.ndarray:
+    """Speed of the discrete gust: V_g sin(pi (t - t0) / T_g) on [t0, t0 + T_g], else 0."""
+    if not config.gust:
+        return np.zeros_like(t, dtype=np.float64)
+    phase = (t - config.gust_start) / config.gust_duration
+    inside = (phase >= 0.0) & (phase <= 1.0)
+    return np.where(inside, config.gust_peak * np.sin(np.pi * np.clip(phase, 0.0, 1.0)), 0.0)
+
+
+def ar1_turbulence(config: WindConfig, steps: int, batch: int, rng: np.random.Generator) -> np.ndarray:
+    """AR(1) turbulence per axis with stationary std ``turbulence_std``, started in stationarity.
+
+    v(t+1) = alpha v(t) + w(t), w ~ N(0, std^2 (1 - alpha^2)), v(0) ~ N(0, std^2).
+    """
+    out = np.zeros((steps, batch, 2))
+    if not config.turbulence or config.turbulence_std == 0.0:
+        return out
+    alpha, std = config.turbulence_alpha, config.turbulence_std
+    noise = rng.standard_normal((steps, batch, 2))
+    out[0] = std * noise[0]
+    innovation = std * np.sqrt(1.0 - alpha * alpha)
+    for t in range(1, steps):
+        out[t] = alpha * out[t - 1] + innovation * noise[t]
+    return out
+
+
+def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Generator,
+                direction_deg: float | None = None) -> WindProfile:
+    """Sample an episode of wind for `batch` independent worlds.
+
+    Args:
+        config: wind settings.
+        steps: number of steps (rows).
+        batch: number of worlds.
+        rng: generator for the direction (when not fixed) and the turbulence.
+        direction_deg: fixed mean direction; None uses ``config.direction_deg`` and, when that
+            is None too, draws one uniformly per world.
+    """
+    fixed = config.direction_deg if direction_deg is None else direction_deg
+    direction = (rng.uniform(0.0, 2.0 * np.pi, size=batch) if fixed is None
+                 else np.full(batch, np.deg2rad(fixed)))
+    t = np.arange(steps, dtype=np.float64)[:, None, None]
+    mean_dir = unit_vector(direction)[None]  # (1, batch, 2)
+    return WindProfile(
+        constant=constant_envelope(config, t) * mean_dir,
+        shear=shear_envelope(config, t) * mean_dir,
+        gust=gust_envelope(config, t) * mean_dir,
+        turbulence=ar1_turbulence(config, steps, batch, rng),
+        direction_rad=direction,
+    )
+
+
+def wind_profile(config: WindConfig | None = None, steps: int = 256, seed: int = 0,
+                 direction_deg: float = 0.0) -> WindProfile:
+    """One world's wind over `steps` steps, for plotting the paper's Fig. 1.
+
+    Each component is returned whether or not `config` enables it in the composite, so the
+    four panels can always be drawn; pass a config to change magnitudes.
+    """
+    config = config or WindConfig()
+    everything_on = dataclasses.replace(config, **dict.fromkeys(COMPONENTS, True))
+    return sample_wind(everything_on, steps, 1, np.random.default_rng(seed), direction_deg)

@@ -1,0 +1,222 @@
+"""The simulator: B independent worlds stepped together, plain numpy, no RL API.
+
+Every face of the package (the PettingZoo env, the centralized gymnasium env and the batched
+vector env) is a thin layer over `World`; the formulas live in the modules it composes.
+
+Randomness: `reset(seed)` derives one generator per concern (scenario, wind, LoS, shadowing,
+fading, measurement noise) from ``SeedSequence(seed)``. The same seed gives the same episode
+bit for bit, and switching one random part off leaves the draws of the others unchanged, so
+ablations compare like with like. A reset without a seed continues the generators.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from uav_marl.config import EnvConfig
+from uav_marl.core.aoa import aoa_statistics
+from uav_marl.core.channel import Channel
+from uav_marl.core.geometry import action_to_move, area_bounds, clip
+from uav_marl.core.mobility import UAVKinematics, hotspot_tracks, sample_ue_offsets, ue_positions
+from uav_marl.core.observation import ObservationEncoder
+from uav_marl.core.radio import effective_sinr, fair_rate_per_uav, link_weights, sinr_db, ue_rates_mbps
+from uav_marl.core.reward import rewards
+from uav_marl.core.wind import sample_wind
+
+STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement")
+PHYSICS_FIELDS = ("uav_position", "uav_position_estimate", "hotspot_centre", "ue_position", "wind",
+                  "drift", "ue_sinr_db", "ue_rate_mbps", "fair_share", "r_fair", "sum_throughput_mbps")
+"""The WorldStep fields that the env faces put in their info dicts."""
+
+
+@dataclass(frozen=True)
+class WorldStep:
+    """Everything one reset or step produces, for all B worlds (leading axis)."""
+
+    t: int
+    """Step index after this transition (0 after reset)."""
+    truncated: bool
+    """True when the episode has reached its length (all worlds together)."""
+    observation: np.ndarray
+    """(B, D, obs_dim) float32."""
+    reward: np.ndarray
+    """(B, D) per-agent reward."""
+    uav_position: np.ndarray
+    """(B, D, 2) true horizontal UAV positions (m)."""
+    uav_position_estimate: np.ndarray
+    """(B, D, 2) the positions the observation uses (true under GPS, dead-reckoned otherwise)."""
+    hotspot_centre: np.ndarray
+    """(B, D, 2) hotspot centres (m)."""
+    ue_position: np.ndarray
+    """(B, D, N, 2) UE positions (m), hotspot d served by UAV d."""
+    wind: np.ndarray
+    """(B, 2) wind velocity (m/s) that acted during the step (zero at reset)."""
+    drift: np.ndarray
+    """(B, D) horizontal displacement not commanded in the step (wind and edge clipping), m."""
+    ue_sinr_db: np.ndarray
+    """(B, D, N) effective SINR per UE (dB)."""
+    ue_rate_mbps: np.ndarray
+    """(B, D, N) rate per UE (Mbps)."""
+    fair_share: np.ndarray
+    """(B, D) each UAV's share of R_fair."""
+    r_fair: np.ndarray
+    """(B,) R_fair = sum of log10 rates (eq. 9)."""
+    sum_throughput_mbps: np.ndarray
+    """(B,) sum of UE rates (Mbps)."""
+
+    def physics(self, index: int) -> dict[str, Any]:
+        """The raw physics of world `index` (the info dict of the env faces)."""
+        info: dict[str, Any] = {"t": self.t}
+        info.update((name, getattr(self, name)[index]) for name in PHYSICS_FIELDS)
+        return info
+
+
+class World:
+    """B independent copies of the paper's world, stepped in lockstep.
+
+    Args:
+        config: the environment configuration (default: the paper's).
+        batch_size: number of worlds B.
+    """
+
+    def __init__(self, config: EnvConfig | None = None, batch_size: int = 1) -> None:
+        if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
+            raise ValueError(f"batch_size: got {batch_size!r}; allowed: an integer >= 1")
+        self.config = config or EnvConfig()
+        cfg = self.config
+        self.batch_size = batch_size
+        self.n_uavs = cfg.n_uavs
+        self.ues_per_hotspot = cfg.hotspots.ues_per_hotspot
+        self.max_steps = cfg.episode.max_steps
+        self.low, self.high = area_bounds(cfg.world)
+        self.tracks = hotspot_tracks(cfg.hotspots, cfg.world, self.max_steps)
+        # The tracks are the same in every world; each step hands out a fresh (B, D, 2) copy.
+        self.batched_tracks = np.broadcast_to(self.tracks[:, None],
+                                              (self.max_steps + 1, batch_size, *self.tracks.shape[1:]))
+        self.height_gap = cfg.uavs.height - cfg.hotspots.ue_height
+        self.kinematics = UAVKinematics(cfg.uavs, cfg.world)
+        self.channel = Channel(cfg, batch_size)
+        self.encoder = ObservationEncoder(cfg)
+        self.link_weights = link_weights(self.n_uavs)
+        self.aoa_noise_rad = math.radians(cfg.observation.aoa_noise_deg)
+        self.dead_reckoning = cfg.observation.position_source == "dead_reckoning"
+        self.rng: dict[str, np.random.Generator] | None = None
+        self.t = 0
+        self.started = False
+
+    @property
+    def observation_dim(self) -> int:
+        """Length of one UAV's observation vector."""
+        return self.encoder.dim
+
+    def start_positions(self, override: np.ndarray | None = None) -> np.ndarray:
+        """UAV start positions (B, D, 2) for the configured start layout or an override."""
+        shape = (self.batch_size, self.n_uavs, 2)
+        if override is not None:
+            positions = np.asarray(override, dtype=np.float64)
+            if positions.shape not in (shape, shape[1:]):
+                raise ValueError(f"uav_positions: got shape {positions.shape}; expected {shape[1:]} or {shape}")
+            if not np.isfinite(positions).all() or (positions < self.low).any() or (positions > self.high).any():
+                raise ValueError(f"uav_positions: every position must be finite and inside the area "
+                                 f"[{self.low[0]:g}, {self.high[0]:g}] x [{self.low[1]:g}, {self.high[1]:g}]")
+            return np.broadcast_to(positions, shape).copy()
+        start = self.config.episode.start
+        if start == "random":
+            return self.rng["scenario"].uniform(self.low, self.high, size=shape)
+        layout = self.config.episode.eval_a_starts if start == "eval-a" else self.config.episode.eval_b_starts
+        return np.broadcast_to(np.asarray(layout, dtype=np.float64), shape).copy()
+
+    def reset(self, seed: int | None = None, uav_positions: np.ndarray | None = None) -> WorldStep:
+        """Start a new episode in every world.
+
+        Args:
+            seed: seeds all generators (None: continue them; fresh entropy on first use).
+            uav_positions: optional start positions (D, 2) or (B, D, 2), overriding the layout.
+        """
+        if seed is not None or self.rng is None:
+            children = np.random.SeedSequence(seed).spawn(len(STREAMS))
+            self.rng = {name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=False)}
+        cfg, rng = self.config, self.rng
+        self.position = self.start_positions(uav_positions)
+        self.estimate = self.position.copy()
+        scaled = self.encoder.scale_positions(self.position)
+        self.scaled_history = np.repeat(scaled[:, :, None, :], cfg.observation.history, axis=2)
+        self.offsets = sample_ue_offsets(cfg, self.batch_size, rng["scenario"])
+        self.kinematics.reset(self.batch_size, self.n_uavs, rng["scenario"])
+        self.wind_profile = sample_wind(cfg.wind, self.max_steps, self.batch_size, rng["wind"])
+        self.wind = self.wind_profile.total
+        self.channel.reset(rng["los"], rng["shadowing"], rng["fading"])
+        self.t = 0
+        self.started = True
+        no_motion = np.zeros((self.batch_size, self.n_uavs))
+        return self._measure(np.zeros((self.batch_size, 2)), no_motion)
+
+    def check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Validate actions (B, D, 2): right shape and finite. Returns them as float64."""
+        actions = np.asarray(actions, dtype=np.float64)
+        expected = (self.batch_size, self.n_uavs, 2)
+        if actions.shape != expected:
+            raise ValueError(f"actions: got shape {actions.shape}; expected {expected}")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions: contain NaN or inf; every action must be finite")
+        return actions
+
+    def step(self, actions: np.ndarray) -> WorldStep:
+        """Advance every world by one step.
+
+        Args:
+            actions: (B, D, 2) policy outputs in [-1, 1] (heading, distance); finite values
+                outside the range are clipped (see `action_to_move`).
+
+        Raises:
+            RuntimeError: before the first reset or after the episode has ended.
+            ValueError: for a wrong shape or non-finite actions (the state is left untouched).
+        """
+        if not self.started:
+            raise RuntimeError("step() before reset(): call reset() first")
+        if self.t >= self.max_steps:
+            raise RuntimeError(f"step() after the episode ended at step {self.max_steps}: call reset()")
+        moves = action_to_move(self.check_actions(actions), self.config.uavs.r_max)
+        wind = self.wind[self.t]
+        previous = self.position
+        self.position = self.kinematics.step(previous, moves, wind)
+        uncommanded = self.position - previous - moves
+        drift = np.hypot(uncommanded[..., 0], uncommanded[..., 1])
+        self.estimate = (clip(self.estimate + moves, self.low, self.high) if self.dead_reckoning
+                         else self.position)
+        scaled = self.encoder.scale_positions(self.estimate)[:, :, None, :]
+        self.scaled_history = np.concatenate((scaled, self.scaled_history[:, :, :-1]), axis=2)
+        self.t += 1
+        self.channel.advance_shadowing(self.rng["shadowing"])
+        return self._measure(wind, drift)
+
+    def _measure(self, wind: np.ndarray, drift: np.ndarray) -> WorldStep:
+        """Radio, observation and reward at the current positions."""
+        cfg, rng = self.config, self.rng
+        centres = self.tracks[self.t]
+        ues = ue_positions(centres, self.offsets, cfg.hotspots.ue_jitter_std, rng["measurement"], cfg.world)
+        rel = ues[:, :, :, None, :] - self.position[:, None, None, :, :]  # (B, H, N, D, 2)
+        d2d = np.hypot(rel[..., 0], rel[..., 1])
+        d3d = np.sqrt(d2d * d2d + self.height_gap * self.height_gap)
+        rx_mw = self.channel.link_power(d2d, d3d)
+        fading = self.channel.fading(self.t, rng["fading"])
+        sinr = effective_sinr(rx_mw, fading, self.channel.noise_mw, self.link_weights)
+        ue_sinr_db = sinr_db(sinr)
+        rates = ue_rates_mbps(sinr, cfg.channel.bandwidth_mhz)
+        share = fair_rate_per_uav(rates, cfg.metrics.rate_floor_mbps)
+        r_fair = share.sum(axis=-1)
+        sum_rate = rates.sum(axis=(-1, -2))
+        aoa_direction, aoa_spread = aoa_statistics(self.position, ues, self.aoa_noise_rad, rng["measurement"])
+        observation = self.encoder.encode(self.scaled_history, ue_sinr_db.mean(axis=-1), aoa_direction, aoa_spread)
+        return WorldStep(
+            t=self.t, truncated=self.t >= self.max_steps, observation=observation,
+            reward=rewards(cfg.reward, r_fair, share, sum_rate),
+            uav_position=self.position, uav_position_estimate=self.estimate,
+            hotspot_centre=self.batched_tracks[self.t].copy(), ue_position=ues,
+            wind=wind, drift=drift, ue_sinr_db=ue_sinr_db, ue_rate_mbps=rates, fair_share=share,
+            r_fair=r_fair, sum_throughput_mbps=sum_rate,
+        )

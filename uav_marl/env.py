@@ -1,0 +1,191 @@
+"""# UAV-BS wind resilience: the decentralized PettingZoo face
+
+Three UAV-mounted base stations hover at 100 m over three moving hotspots of first
+responders; wind pushes them off station. Each UAV-BS is an agent that sees only its own
+position history, the mean SINR of its UEs and their angle-of-arrival statistics, and all
+agents share the paper's fairness reward.
+
+| | |
+|---|---|
+| Import | `from uav_marl import parallel_env` (AEC: `uav_marl.env`) |
+| Registry | `pettingzoo.make("parallel", "uav_marl/UAVBS-v0")` where PettingZoo has a registry |
+| Actions | Continuous |
+| Parallel API | Yes |
+| Agents | `['uav_0', 'uav_1', 'uav_2']` (one per hotspot; `n_uavs=` changes it) |
+| Action space | `Box(-1, 1, (2,), float32)`: heading in [-180, 180) deg and distance in [0, r_max] |
+| Observation space | `Box(-1, 1, (12,), float32)`: 4 past positions, mean SINR, AoA mean (cos, sin), AoA spread |
+| Reward | team: `1 / (1 + exp(-0.25 (R_fair - 20)))` to every agent (see `reward.kind` for others) |
+| Episode end | truncation after `episode.max_steps` = 256 steps; never termination |
+| Info | the step's raw physics for every agent (`WorldStep.physics`); the last step adds `episode_metrics` |
+| Render modes | `human`, `rgb_array` (top-down view) |
+
+Arguments: ``parallel_env(config=None, render_mode=None, **overrides)`` where `config` and
+`overrides` are those of `uav_marl.config.make_config` (e.g. ``wind="gust"``,
+``channel__model="uma_av"``, ``n_uavs=4``, ``max_cycles=64``).
+
+`reset(options=...)` accepts ``{"uav_positions": array (D, 2)}`` to start from given positions;
+other keys are ignored with a warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import EzPickle
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from uav_marl.config import EnvConfig, make_config
+from uav_marl.core import World, WorldStep
+from uav_marl.core.episode import EpisodeMetrics
+
+RESET_OPTIONS = ("uav_positions",)
+
+
+def check_seed(seed: Any) -> int | None:
+    """Return `seed` as an int (or None), or raise TypeError/ValueError saying what is wrong."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed: got {type(seed).__name__} {seed!r}; expected a non-negative int or None")
+    if seed < 0:
+        raise ValueError(f"seed: got {seed}; expected a non-negative int or None")
+    return int(seed)
+
+
+class UAVParallelEnv(ParallelEnv, EzPickle):
+    """PettingZoo ParallelEnv over a single `World` (see the module docstring for the table)."""
+
+    metadata: ClassVar[dict[str, Any]] = {"name": "uav_marl_v0", "render_modes": ["human", "rgb_array"],
+                                          "render_fps": 8, "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig | Mapping[str, Any] | str | None = None,
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        EzPickle.__init__(self, config, render_mode, **overrides)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode: got {render_mode!r}; allowed: None, "
+                             + ", ".join(map(repr, self.metadata["render_modes"])))
+        self.config = make_config(config, **overrides)
+        self.render_mode = render_mode
+        self.world = World(self.config, batch_size=1)
+        self.possible_agents = [f"uav_{d}" for d in range(self.config.n_uavs)]
+        self.agents: list[str] = []
+        encoder = self.world.encoder
+        observation_space = gymnasium.spaces.Box(encoder.low, encoder.high, dtype=np.float32)
+        action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        # One space object per agent, built once (PettingZoo asks for cached spaces).
+        self.observation_spaces = {a: observation_space for a in self.possible_agents}
+        self.action_spaces = {a: action_space for a in self.possible_agents}
+        self.last_step: WorldStep | None = None
+        self.episode_metrics = EpisodeMetrics(self.config.metrics)
+        self._renderer = None
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        """Start an episode; returns (observations, infos) keyed by agent."""
+        seed = check_seed(seed)
+        options = dict(options or {})
+        unknown = sorted(map(str, set(options) - set(RESET_OPTIONS)))
+        if unknown:
+            # Not an error: PettingZoo's API test passes arbitrary options and expects a reset.
+            warnings.warn(f"reset options: ignoring unknown {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=2)
+        step = self.world.reset(seed=seed, uav_positions=options.get("uav_positions"))
+        self.agents = self.possible_agents[:]
+        self.last_step = step
+        self.episode_metrics.reset()
+        if self.render_mode == "human":
+            self.render()
+        return self._observations(step), self._infos(step)
+
+    def stack_actions(self, actions: Any) -> np.ndarray:
+        """Validate an action dict against the live agents and stack it to (1, D, 2)."""
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions: got {type(actions).__name__}; expected a dict agent -> action")
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self.agents]
+        if missing or unknown:
+            parts = ([f"missing actions for {missing}"] if missing else []) + (
+                [f"unknown agents {unknown}"] if unknown else [])
+            raise KeyError(f"actions: {'; '.join(parts)}; expected exactly {self.agents}")
+        stacked = np.empty((1, len(self.agents), 2))
+        for d, agent in enumerate(self.agents):
+            try:
+                action = np.asarray(actions[agent], dtype=np.float64)
+            except (TypeError, ValueError) as err:
+                raise TypeError(f"{agent}: action {actions[agent]!r} is not numeric") from err
+            if action.shape != (2,):
+                raise ValueError(f"{agent}: action has shape {action.shape}; expected (2,)")
+            if not np.isfinite(action).all():
+                raise ValueError(f"{agent}: action {action.tolist()} contains NaN or inf")
+            stacked[0, d] = action
+        return stacked
+
+    def step(self, actions: Mapping[str, Any]):
+        """Apply one action per live agent; returns (obs, rewards, terminations, truncations, infos)."""
+        if not self.agents:
+            raise RuntimeError("step() called with no live agents: the episode has ended or reset() "
+                               "was never called; call reset()")
+        step = self.world.step(self.stack_actions(actions))
+        self.last_step = step
+        self.episode_metrics.add(step)
+        agents = self.agents
+        observations, infos = self._observations(step), self._infos(step)
+        rewards = {a: float(step.reward[0, d]) for d, a in enumerate(agents)}
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, step.truncated)
+        if step.truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _observations(self, step: WorldStep) -> dict[str, np.ndarray]:
+        return {a: step.observation[0, d] for d, a in enumerate(self.possible_agents)}
+
+    def _infos(self, step: WorldStep) -> dict[str, dict[str, Any]]:
+        physics = step.physics(0)
+        if step.truncated:
+            physics["episode_metrics"] = {k: float(v[0]) for k, v in self.episode_metrics.means().items()}
+        # A dict per agent: wrappers (SuperSuit) write agent-specific keys into them.
+        return {a: dict(physics) for a in self.possible_agents}
+
+    def render(self) -> np.ndarray | None:
+        """Top-down view: an RGB array in 'rgb_array' mode, a window in 'human' mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("You are calling render method without specifying any render mode.")
+            return None
+        if self.last_step is None:
+            raise RuntimeError("render() before reset(): call reset() first")
+        if self._renderer is None:
+            from uav_marl.render import Renderer
+
+            self._renderer = Renderer(self.config, self.world.tracks, self.possible_agents,
+                                      human=self.render_mode == "human", fps=self.metadata["render_fps"])
+        frame = self._renderer.draw(self.last_step, index=0)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def parallel_env(config: EnvConfig | Mapping[str, Any] | str | None = None, render_mode: str | None = None,
+                 **overrides: Any) -> UAVParallelEnv:
+    """The decentralized PettingZoo ParallelEnv (one agent per UAV-BS)."""
+    return UAVParallelEnv(config, render_mode=render_mode, **overrides)
+
+
+def env(config: EnvConfig | Mapping[str, Any] | str | None = None, render_mode: str | None = None,
+        **overrides: Any):
+    """The same environment through PettingZoo's AEC API (`parallel_to_aec`)."""
+    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))

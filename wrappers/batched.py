@@ -1,0 +1,128 @@
+"""A native batched SB3 VecEnv: B worlds of the numpy core stepped in one call.
+
+Two layouts over the same `World`:
+
+- ``"centralized"``: num_envs = B; each environment is one world seen by one agent
+  (observation and action of the centralized env, concatenated in agent order);
+- ``"shared"``: num_envs = B x D; environment b D + d is UAV d of world b, for one policy
+  shared by all UAVs (parameter sharing).
+
+All worlds run in lockstep and end together at the time limit, when the VecEnv auto-resets
+them, puts ``terminal_observation`` and ``TimeLimit.truncated`` in every info, and adds
+``episode_metrics`` (episode means of reward, R_fair, sum throughput). With B = 1 the
+observations and rewards are those of the ParallelEnv / centralized env for the same seed.
+The batch is seeded from the first of SB3's per-environment seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Literal
+
+import gymnasium
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from uav_marl.config import EnvConfig, make_config
+from uav_marl.core import World, WorldStep
+from uav_marl.core.episode import EpisodeMetrics
+
+Layout = Literal["centralized", "shared"]
+
+
+class BatchedVecEnv(VecEnv):
+    """SB3 VecEnv over `World(batch_size=num_worlds)` (see the module docstring)."""
+
+    def __init__(self, config: EnvConfig | Mapping[str, Any] | str | None = None, num_worlds: int = 1,
+                 layout: Layout = "centralized", **overrides: Any) -> None:
+        if layout not in ("centralized", "shared"):
+            raise ValueError(f"layout: got {layout!r}; allowed: 'centralized', 'shared'")
+        self.config = make_config(config, **overrides)
+        self.world = World(self.config, batch_size=num_worlds)
+        self.layout = layout
+        self.num_worlds = num_worlds
+        self.n_uavs = self.config.n_uavs
+        self.render_mode = None
+        low, high = self.world.encoder.low, self.world.encoder.high
+        if layout == "centralized":
+            num_envs = num_worlds
+            observation_space = gymnasium.spaces.Box(np.tile(low, self.n_uavs), np.tile(high, self.n_uavs),
+                                                     dtype=np.float32)
+            action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2 * self.n_uavs,), dtype=np.float32)
+        else:
+            num_envs = num_worlds * self.n_uavs
+            observation_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
+            action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.episode_metrics = EpisodeMetrics(self.config.metrics)
+        self.last_step: WorldStep | None = None
+        super().__init__(num_envs, observation_space, action_space)
+
+    def world_of(self, index: int) -> int:
+        """The world that environment `index` belongs to."""
+        return index if self.layout == "centralized" else index // self.n_uavs
+
+    def _observations(self, step: WorldStep) -> np.ndarray:
+        return step.observation.reshape(self.num_envs, -1)
+
+    def _rewards(self, step: WorldStep) -> np.ndarray:
+        if self.layout == "shared":
+            return step.reward.reshape(-1).astype(np.float32)
+        return step.reward.mean(axis=-1).astype(np.float32)
+
+    def _reset_world(self, seed: int | None, options: Mapping[str, Any]) -> np.ndarray:
+        unknown = sorted(set(options) - {"uav_positions"})
+        if unknown:
+            raise ValueError(f"reset options: unknown {unknown}; allowed: ['uav_positions']")
+        self.last_step = self.world.reset(seed=seed, uav_positions=options.get("uav_positions"))
+        self.episode_metrics.reset()
+        return self._observations(self.last_step)
+
+    def reset(self) -> np.ndarray:
+        observations = self._reset_world(self._seeds[0], self._options[0])
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return observations
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        actions = np.asarray(self._actions)
+        expected = (self.num_envs, *self.action_space.shape)
+        if actions.shape != expected:
+            raise ValueError(f"actions: got shape {actions.shape}; expected {expected}")
+        step = self.world.step(actions.reshape(self.num_worlds, self.n_uavs, 2))
+        self.last_step = step
+        self.episode_metrics.add(step)
+        observations, rewards = self._observations(step), self._rewards(step)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if step.truncated:
+            means = self.episode_metrics.means()
+            for i, info in enumerate(infos):
+                w = self.world_of(i)
+                info["terminal_observation"] = observations[i]
+                info["TimeLimit.truncated"] = True
+                info["episode_metrics"] = {k: float(v[w]) for k, v in means.items()}
+            observations = self._reset_world(None, {})
+        return observations, rewards, np.full(self.num_envs, step.truncated), infos
+
+    def physics(self, index: int) -> dict[str, Any]:
+        """Raw physics of the world that environment `index` belongs to, at the last step."""
+        return self.last_step.physics(self.world_of(index))
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        # One simulator serves every index: attributes are those of this batched env.
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]

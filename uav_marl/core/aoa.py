@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from uav_marl.core.geometry import norm2d
+
 _TINY = 1e-12
 _MIN_RESULTANT = 1e-6
 """Below this mean resultant length the direction fades smoothly to (0, 0): it is only noise."""
@@ -32,12 +34,12 @@ def aoa_statistics(uav_positions: np.ndarray, ue_positions: np.ndarray, noise_st
         spread (B, D): 1 - R in [0, 1].
     """
     rel = ue_positions - uav_positions[:, :, None, :]
-    dist = np.hypot(rel[..., 0], rel[..., 1])
+    dist = norm2d(rel)
     if noise_std_rad > 0.0:
         azimuth = np.arctan2(rel[..., 1], rel[..., 0]) + noise_std_rad * rng.standard_normal(dist.shape)
         unit = np.stack((np.cos(azimuth), np.sin(azimuth)), axis=-1) * (dist > _TINY)[..., None]
     else:
         unit = rel / np.maximum(dist, _TINY)[..., None]
     resultant = unit.mean(axis=-2)
-    length = np.minimum(np.hypot(resultant[..., 0], resultant[..., 1]), 1.0)
+    length = np.minimum(norm2d(resultant), 1.0)
     return resultant / np.maximum(length, _MIN_RESULTANT)[..., None], 1.0 - length

@@ -81,7 +81,7 @@ def _log10_distance(d: np.ndarray) -> np.ndarray:
 
 def _two_segments(log_d: np.ndarray, d3d: np.ndarray, near: LogLinear, far: LogLinear,
                   breakpoint_m: float) -> np.ndarray:
-    if breakpoint_m == math.inf:
+    if d3d.max(initial=0.0) < breakpoint_m:  # the usual case: every link below the breakpoint
         return near(log_d)
     return np.where(d3d < breakpoint_m, near(log_d), far(log_d))
 

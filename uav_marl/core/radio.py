@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from uav_marl.core.geometry import norm2d
+
 LN2 = math.log(2.0)
 
 
@@ -94,5 +96,4 @@ def service_availability(rates_mbps: np.ndarray, sinr_db_values: np.ndarray,
 
 def hotspot_distance(uav_positions: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Horizontal distance of each UAV to the centre of the hotspot it serves, (B, D)."""
-    diff = uav_positions - centres
-    return np.hypot(diff[..., 0], diff[..., 1])
+    return norm2d(uav_positions - centres)

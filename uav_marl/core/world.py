@@ -20,7 +20,7 @@ import numpy as np
 from uav_marl.config import EnvConfig
 from uav_marl.core.aoa import aoa_statistics
 from uav_marl.core.channel import Channel
-from uav_marl.core.geometry import action_to_move, area_bounds, clip
+from uav_marl.core.geometry import action_to_move, area_bounds, clip, norm2d
 from uav_marl.core.mobility import UAVKinematics, hotspot_tracks, sample_ue_offsets, ue_positions
 from uav_marl.core.observation import ObservationEncoder
 from uav_marl.core.radio import effective_sinr, fair_rate_per_uav, link_weights, sinr_db, ue_rates_mbps
@@ -180,41 +180,71 @@ class World:
             raise RuntimeError("step() before reset(): call reset() first")
         if self.t >= self.max_steps:
             raise RuntimeError(f"step() after the episode ended at step {self.max_steps}: call reset()")
-        moves = action_to_move(self.check_actions(actions), self.config.uavs.r_max)
-        wind = self.wind[self.t]
-        previous = self.position
-        self.position = self.kinematics.step(previous, moves, wind)
-        uncommanded = self.position - previous - moves
-        drift = np.hypot(uncommanded[..., 0], uncommanded[..., 1])
-        self.estimate = (clip(self.estimate + moves, self.low, self.high) if self.dead_reckoning
-                         else self.position)
-        scaled = self.encoder.scale_positions(self.estimate)[:, :, None, :]
-        self.scaled_history = np.concatenate((scaled, self.scaled_history[:, :, :-1]), axis=2)
+        wind, drift = self._move_uavs(self.check_actions(actions))
         self.t += 1
         self.channel.advance_shadowing(self.rng["shadowing"])
         return self._measure(wind, drift)
 
+    # The stages below are what a step costs; `uav_marl.bench` times each one separately.
+
+    def _move_uavs(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mobility: apply actions and the step's wind; returns (wind, drift)."""
+        moves = action_to_move(actions, self.config.uavs.r_max)
+        wind = self.wind[self.t]
+        previous = self.position
+        self.position = self.kinematics.step(previous, moves, wind)
+        uncommanded = self.position - previous - moves
+        self.estimate = (clip(self.estimate + moves, self.low, self.high) if self.dead_reckoning
+                         else self.position)
+        scaled = self.encoder.scale_positions(self.estimate)[:, :, None, :]
+        self.scaled_history = np.concatenate((scaled, self.scaled_history[:, :, :-1]), axis=2)
+        return wind, norm2d(uncommanded)
+
+    def _place_ues(self) -> np.ndarray:
+        """Mobility: UE positions (B, H, N, 2) at the current step."""
+        cfg = self.config
+        return ue_positions(self.tracks[self.t], self.offsets, cfg.hotspots.ue_jitter_std,
+                            self.rng["measurement"], cfg.world)
+
+    def _link_power(self, ues: np.ndarray) -> np.ndarray:
+        """Channel: distances, LoS state, path loss and shadowing -> mean link power (mW)."""
+        # x and y apart: broadcasting (B, H, N, 1) against (B, 1, 1, D) writes contiguous output,
+        # several times faster than one (B, H, N, D, 2) difference.
+        position = self.position[:, None, None, :, :]
+        dx = ues[..., 0, None] - position[..., 0]
+        dy = ues[..., 1, None] - position[..., 1]
+        squared = dx * dx + dy * dy
+        return self.channel.link_power(np.sqrt(squared), np.sqrt(squared + self.height_gap * self.height_gap))
+
+    def _fading(self) -> np.ndarray | None:
+        """Fading: per-PRB fast-fading gains of every link."""
+        return self.channel.fading(self.t, self.rng["fading"])
+
+    def _radio(self, rx_mw: np.ndarray, fading: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Metrics: effective SINR (dB), rates (Mbps) and each UAV's share of R_fair."""
+        cfg = self.config
+        sinr = effective_sinr(rx_mw, fading, self.channel.noise_mw, self.link_weights)
+        rates = ue_rates_mbps(sinr, cfg.channel.bandwidth_mhz)
+        return sinr_db(sinr), rates, fair_rate_per_uav(rates, cfg.metrics.rate_floor_mbps)
+
+    def _aoa(self, ues: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """AoA: circular mean direction and spread of each UAV's own UEs."""
+        return aoa_statistics(self.position, ues, self.aoa_noise_rad, self.rng["measurement"])
+
+    def _observe(self, ue_sinr_db: np.ndarray, aoa: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """Observation: encode history, mean SINR and AoA."""
+        return self.encoder.encode(self.scaled_history, ue_sinr_db.mean(axis=-1), *aoa)
+
     def _measure(self, wind: np.ndarray, drift: np.ndarray) -> WorldStep:
         """Radio, observation and reward at the current positions."""
-        cfg, rng = self.config, self.rng
-        centres = self.tracks[self.t]
-        ues = ue_positions(centres, self.offsets, cfg.hotspots.ue_jitter_std, rng["measurement"], cfg.world)
-        rel = ues[:, :, :, None, :] - self.position[:, None, None, :, :]  # (B, H, N, D, 2)
-        d2d = np.hypot(rel[..., 0], rel[..., 1])
-        d3d = np.sqrt(d2d * d2d + self.height_gap * self.height_gap)
-        rx_mw = self.channel.link_power(d2d, d3d)
-        fading = self.channel.fading(self.t, rng["fading"])
-        sinr = effective_sinr(rx_mw, fading, self.channel.noise_mw, self.link_weights)
-        ue_sinr_db = sinr_db(sinr)
-        rates = ue_rates_mbps(sinr, cfg.channel.bandwidth_mhz)
-        share = fair_rate_per_uav(rates, cfg.metrics.rate_floor_mbps)
+        ues = self._place_ues()
+        ue_sinr_db, rates, share = self._radio(self._link_power(ues), self._fading())
         r_fair = share.sum(axis=-1)
         sum_rate = rates.sum(axis=(-1, -2))
-        aoa_direction, aoa_spread = aoa_statistics(self.position, ues, self.aoa_noise_rad, rng["measurement"])
-        observation = self.encoder.encode(self.scaled_history, ue_sinr_db.mean(axis=-1), aoa_direction, aoa_spread)
+        observation = self._observe(ue_sinr_db, self._aoa(ues))
         return WorldStep(
             t=self.t, truncated=self.t >= self.max_steps, observation=observation,
-            reward=rewards(cfg.reward, r_fair, share, sum_rate),
+            reward=rewards(self.config.reward, r_fair, share, sum_rate),
             uav_position=self.position, uav_position_estimate=self.estimate,
             hotspot_centre=self.batched_tracks[self.t].copy(), ue_position=ues,
             wind=wind, drift=drift, ue_sinr_db=ue_sinr_db, ue_rate_mbps=rates, fair_share=share,

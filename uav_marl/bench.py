@@ -59,8 +59,9 @@ def machine_description() -> str:
     import torch
 
     return (f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy {np.__version__}, "
-            f"torch {torch.__version__} ({torch.get_num_threads()} intra-op threads), gymnasium {gymnasium.__version__}, "
-            f"pettingzoo {pettingzoo.__version__}, stable-baselines3 {stable_baselines3.__version__}")
+            f"torch {torch.__version__} ({torch.get_num_threads()} intra-op threads), "
+            f"gymnasium {gymnasium.__version__}, pettingzoo {pettingzoo.__version__}, "
+            f"stable-baselines3 {stable_baselines3.__version__}")
 
 
 def markdown_table(rows: list[dict[str, Any]], columns: Iterable[str] | None = None) -> str:
@@ -187,3 +188,23 @@ def write_benchmarks(path: str | os.PathLike, body: str) -> None:
     head, rest = text.split(START_MARK, 1)
     tail = rest.split(END_MARK, 1)[1] if END_MARK in rest else ""
     atomic_write_text(path, f"{head}{START_MARK}\n{body.strip()}\n{END_MARK}{tail}")
+
+
+def run_suite(out: str | os.PathLike = "BENCHMARKS.md", quick: bool = False) -> str:
+    """Run every benchmark, print nothing, and write the generated block of `out`; returns it."""
+    repeats = 3 if quick else 5
+    batches = (1, 16) if quick else (1, 16, 256, 1024)
+    core = [core_step_cost(b, s, repeats) for b in ((1, 16) if quick else (1, 256, 1024)) for s in ("iid", "trace")]
+    memory = [core_memory(16 if quick else 1024, s) for s in ("iid", "trace")]
+    sections = [
+        f"Machine: {machine_description()}",
+        f"Medians of {repeats} repeats.",
+        "### Core step cost (per batch step; stages timed on their own)", markdown_table(core),
+        "### Core memory", markdown_table(memory),
+        "### ParallelEnv against mpe2 simple_spread_v3", markdown_table(parallel_env_vs_mpe(repeats)),
+        "### Native batched VecEnv against the SuperSuit path (shared layout)",
+        markdown_table(vec_envs(batches, repeats)),
+    ]
+    body = "\n\n".join(sections)
+    write_benchmarks(out, body)
+    return body

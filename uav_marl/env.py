@@ -158,6 +158,20 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         # A dict per agent: wrappers (SuperSuit) write agent-specific keys into them.
         return {a: dict(physics) for a in self.possible_agents}
 
+    def get_sim_state(self) -> dict[str, Any]:
+        """Everything the next steps depend on (world and generators), for exact checkpoints.
+
+        Pickling the env itself re-creates it from its arguments (EzPickle), which is what
+        SuperSuit's copies need; this is the state a resumed run needs instead.
+        """
+        return {"world": self.world, "agents": list(self.agents), "last_step": self.last_step,
+                "episode_metrics": self.episode_metrics}
+
+    def set_sim_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what `get_sim_state` returned."""
+        self.world, self.agents = state["world"], list(state["agents"])
+        self.last_step, self.episode_metrics = state["last_step"], state["episode_metrics"]
+
     def render(self) -> np.ndarray | None:
         """Top-down view: an RGB array in 'rgb_array' mode, a window in 'human' mode."""
         if self.render_mode is None:

@@ -111,6 +111,16 @@ class BatchedVecEnv(VecEnv):
         """Raw physics of the world that environment `index` belongs to, at the last step."""
         return self.last_step.physics(self.world_of(index))
 
+    def get_sim_state(self) -> dict[str, Any]:
+        """Everything the next steps depend on (world and generators), for exact checkpoints."""
+        return {"world": self.world, "last_step": self.last_step, "episode_metrics": self.episode_metrics,
+                "seeds": list(self._seeds), "options": list(self._options)}
+
+    def set_sim_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what `get_sim_state` returned."""
+        self.world, self.last_step, self.episode_metrics = state["world"], state["last_step"], state["episode_metrics"]
+        self._seeds, self._options = list(state["seeds"]), list(state["options"])
+
     def close(self) -> None:
         pass
 

@@ -13,7 +13,6 @@ import numpy as np
 from uav_marl.config import EnvConfig
 from uav_marl.core.pathloss import PathLossModel
 
-
 _DB = math.log(10.0) / 10.0
 
 

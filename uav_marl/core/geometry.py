@@ -18,21 +18,26 @@ def norm2d(vectors: np.ndarray) -> np.ndarray:
     return np.sqrt(x * x + y * y)
 
 
-def action_to_move(actions: np.ndarray, r_max: float) -> np.ndarray:
+def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") -> np.ndarray:
     """Map policy outputs in [-1, 1]^2 to displacements (SPEC section 2).
 
-    ``a[..., 0]`` maps linearly to the heading beta in [-180, 180) degrees (east = 0,
-    counter-clockwise) and ``a[..., 1]`` to the distance r in [0, r_max]. Out-of-range
-    values are clipped; callers reject non-finite actions before this.
+    'polar' (the paper): ``a[..., 0]`` maps linearly to the heading beta in [-180, 180)
+    degrees (east = 0, counter-clockwise) and ``a[..., 1]`` to the distance r in [0, r_max].
+    'cartesian': the move is ``a r_max``, shortened to length r_max. Out-of-range values are
+    clipped; callers reject non-finite actions before this.
 
     Args:
         actions: array (..., 2).
         r_max: largest displacement (m).
+        mapping: 'polar' or 'cartesian'.
 
     Returns:
-        Displacements (..., 2) in metres, ``r (cos beta, sin beta)``.
+        Displacements (..., 2) in metres.
     """
     a = clip(actions, -1.0, 1.0)
+    if mapping == "cartesian":
+        moves = r_max * a
+        return moves * np.minimum(1.0, r_max / np.maximum(norm2d(moves), 1e-12))[..., None]
     heading = np.pi * a[..., 0]
     distance = (0.5 * r_max) * (a[..., 1] + 1.0)
     moves = np.empty(a.shape)
@@ -41,9 +46,11 @@ def action_to_move(actions: np.ndarray, r_max: float) -> np.ndarray:
     return moves
 
 
-def move_to_action(moves: np.ndarray, r_max: float) -> np.ndarray:
+def move_to_action(moves: np.ndarray, r_max: float, mapping: str = "polar") -> np.ndarray:
     """Inverse of `action_to_move`: the action that commands `moves` (longer moves are capped)."""
     moves = np.asarray(moves, dtype=np.float64)
+    if mapping == "cartesian":
+        return moves * np.minimum(1.0, r_max / np.maximum(norm2d(moves), 1e-12))[..., None] / r_max
     distance = np.minimum(norm2d(moves), r_max)
     heading = np.arctan2(moves[..., 1], moves[..., 0])
     return np.stack((heading / np.pi, 2.0 * distance / r_max - 1.0), axis=-1)

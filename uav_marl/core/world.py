@@ -189,7 +189,7 @@ class World:
 
     def _move_uavs(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mobility: apply actions and the step's wind; returns (wind, drift)."""
-        moves = action_to_move(actions, self.config.uavs.r_max)
+        moves = action_to_move(actions, self.config.uavs.r_max, self.config.uavs.action_mapping)
         wind = self.wind[self.t]
         previous = self.position
         self.position = self.kinematics.step(previous, moves, wind)

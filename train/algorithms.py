@@ -1,0 +1,165 @@
+"""TD3 and PPO as the paper uses them, built on stable-baselines3 by subclassing (SPEC section 8).
+
+SB3's TD3 lacks two things the paper has:
+
+- gradient-norm clipping: `ClippedAdam` clips the global norm of its parameters' gradients
+  before every step and is handed to SB3 as the policy's optimizer class, so actor and critic
+  updates are clipped without touching SB3's training loop;
+- decaying exploration noise: `PaperTD3` sets the std of `ScheduledNormalNoise` from an
+  `ExplorationSchedule` after every environment step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO, TD3
+from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
+from stable_baselines3.common.vec_env import VecEnv
+
+from uav_marl.train.config import TD3Config, TrainConfig
+
+
+class ClippedAdam(torch.optim.Adam):
+    """Adam that clips the global gradient norm of all its parameters to `max_grad_norm` first.
+
+    `last_grad_norm` keeps the norm before clipping (for logging and tests).
+    """
+
+    def __init__(self, params: Any, max_grad_norm: float = 1.0, **kwargs: Any) -> None:
+        super().__init__(params, **kwargs)
+        self.max_grad_norm = max_grad_norm
+        self.last_grad_norm = math.nan
+
+    def step(self, closure: Any = None) -> Any:
+        grads = [p for group in self.param_groups for p in group["params"] if p.grad is not None]
+        self.last_grad_norm = float(torch.nn.utils.clip_grad_norm_(grads, self.max_grad_norm))
+        return super().step(closure)
+
+
+@dataclass(frozen=True)
+class ExplorationSchedule:
+    """Std of the exploration noise as a function of the environment step.
+
+    It moves from `start` to `end` over the first `decay_fraction` of `total_steps`
+    ('linear' or 'exponential'), then stays at `end`; 'constant' stays at `start`.
+    """
+
+    start: float
+    end: float
+    kind: str
+    decay_fraction: float
+    total_steps: int
+
+    @classmethod
+    def from_config(cls, config: TD3Config, total_steps: int) -> ExplorationSchedule:
+        return cls(config.exploration_start, config.exploration_end, config.exploration_decay,
+                   config.exploration_decay_fraction, total_steps)
+
+    def __call__(self, step: int) -> float:
+        if self.kind == "constant":
+            return self.start
+        progress = min(1.0, step / max(1.0, self.decay_fraction * self.total_steps))
+        if self.kind == "linear" or self.start <= 0.0 or self.end <= 0.0:
+            return self.start + (self.end - self.start) * progress
+        return self.start * (self.end / self.start) ** progress
+
+
+class ScheduledNormalNoise(ActionNoise):
+    """Zero-mean Gaussian action noise whose std `sigma` the algorithm sets.
+
+    Like SB3's NormalActionNoise it draws from numpy's global generator (seeded by SB3), so
+    the per-environment copies SB3 makes for a VecEnv draw different noise.
+    """
+
+    def __init__(self, size: int, sigma: float) -> None:
+        super().__init__()
+        self.size = size
+        self.sigma = sigma
+
+    def __call__(self) -> np.ndarray:
+        return np.random.normal(0.0, self.sigma, self.size).astype(np.float32)
+
+
+class PaperTD3(TD3):
+    """SB3's TD3 with the paper's decaying exploration noise (clipping comes from ClippedAdam)."""
+
+    def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, **kwargs: Any) -> None:
+        self.exploration = exploration
+        super().__init__(*args, **kwargs)
+        self._apply_exploration()
+
+    @property
+    def exploration_sigma(self) -> float:
+        """The current std of the exploration noise."""
+        return self.exploration(self.num_timesteps) if self.exploration else math.nan
+
+    def _apply_exploration(self) -> None:
+        if self.exploration is None or self.action_noise is None:
+            return
+        noises = (self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise)
+                  else [self.action_noise])
+        for noise in noises:
+            noise.sigma = self.exploration_sigma
+
+    def _on_step(self) -> None:
+        super()._on_step()
+        self._apply_exploration()
+
+
+def td3_cadence(config: TD3Config, n_envs: int, episode_steps: int) -> tuple[int, int]:
+    """(train_freq in vector steps, gradient_steps) that realise the update-to-data ratio.
+
+    Every vector step collects `n_envs` transitions; train_freq is kept a divisor of the
+    episode length so that training chunks end on episode boundaries.
+    """
+    per_step = config.update_to_data * n_envs
+    if per_step >= 1.0:
+        return 1, round(per_step)
+    wanted = max(1, round(1.0 / per_step))
+    return max(d for d in range(1, wanted + 1) if episode_steps % d == 0), 1
+
+
+def build_model(config: TrainConfig, venv: VecEnv, tensorboard_log: str | None = None) -> TD3 | PPO:
+    """The configured algorithm on `venv`, seeded with ``run.seed``."""
+    run = config.run
+    if run.algo == "td3":
+        td3 = config.td3
+        train_freq, gradient_steps = td3_cadence(td3, venv.num_envs, config.env.episode.max_steps)
+        return PaperTD3(
+            "MlpPolicy", venv, learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
+            learning_starts=td3.warmup_steps, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
+            train_freq=(train_freq, "step"), gradient_steps=gradient_steps,
+            action_noise=ScheduledNormalNoise(venv.action_space.shape[0], td3.exploration_start),
+            policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
+            target_noise_clip=td3.target_noise_clip,
+            policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
+                           "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm}},
+            exploration=ExplorationSchedule.from_config(td3, config.total_steps),
+            tensorboard_log=tensorboard_log, seed=run.seed, device="cpu", verbose=0,
+        )
+    ppo = config.ppo
+    layers = [ppo.hidden_units] * ppo.hidden_layers
+    return PPO(
+        "MlpPolicy", venv, learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
+        n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
+        ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
+        policy_kwargs={"net_arch": {"pi": layers, "vf": layers}},
+        tensorboard_log=tensorboard_log, seed=run.seed, device="cpu", verbose=0,
+    )
+
+
+def algorithm_class(algo: str) -> type[TD3] | type[PPO]:
+    """The SB3 class that loads a saved model of `algo`."""
+    return PaperTD3 if algo == "td3" else PPO
+
+
+def learn_cadence(config: TrainConfig, n_envs: int) -> int:
+    """Vector steps per training chunk: a whole number of episodes and of training cycles."""
+    episode = config.env.episode.max_steps
+    cycle = (td3_cadence(config.td3, n_envs, episode)[0] if config.run.algo == "td3" else config.ppo.n_steps)
+    return math.lcm(episode, cycle)

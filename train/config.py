@@ -1,0 +1,275 @@
+"""Training configuration: TD3 and PPO hyperparameters (the paper's as defaults) and the run.
+
+Presets share one code path and differ in budget: ``paper`` (46k episodes of 256 steps,
+evaluation every 500 episodes), ``quick`` (a real learning run of minutes on 2 CPU cores) and
+``smoke`` (seconds, for tests).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
+
+import tyro
+
+from uav_marl.config import (
+    ConfigError,
+    EnvConfig,
+    config_from_dict,
+    config_to_dict,
+    make_config,
+    read_mapping,
+    section_from_dict,
+    write_mapping,
+)
+from uav_marl.config.fields import Section, bounded
+
+
+@dataclass(frozen=True)
+class TD3Config(Section):
+    """TD3 as the paper describes it (SPEC section 7)."""
+
+    section = "td3"
+    learning_rate: float = bounded(3e-4, gt=0.0, le=1.0)
+    """Adam learning rate of actor and critics."""
+    hidden_layers: int = bounded(3, ge=1, le=8)
+    """Hidden layers of actor and critics."""
+    hidden_units: int = bounded(256, ge=1, le=4096)
+    """Units per hidden layer."""
+    buffer_size: int = bounded(1_000_000, ge=1, le=100_000_000)
+    """Replay buffer capacity (transitions)."""
+    batch_size: int = bounded(256, ge=1, le=65536)
+    """Minibatch size."""
+    gamma: float = bounded(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    tau: float = bounded(0.005, gt=0.0, le=1.0)
+    """Polyak coefficient of the target networks."""
+    max_grad_norm: float = bounded(1.0, gt=0.0, le=1e6)
+    """Gradient-norm clip applied to actor and critic updates."""
+    policy_delay: int = bounded(2, ge=1, le=100)
+    """Critic updates per actor (and target) update."""
+    target_noise: float = bounded(0.2, ge=0.0, le=10.0)
+    """Std of the target-policy smoothing noise."""
+    target_noise_clip: float = bounded(0.5, ge=0.0, le=10.0)
+    """Clip of the target-policy smoothing noise."""
+    exploration_start: float = bounded(0.2, ge=0.0, le=10.0)
+    """Initial std of the Gaussian exploration noise."""
+    exploration_end: float = bounded(0.05, ge=0.0, le=10.0)
+    """Final std of the exploration noise."""
+    exploration_decay: Literal["linear", "exponential", "constant"] = "linear"
+    """Shape of the decay from exploration_start to exploration_end."""
+    exploration_decay_fraction: float = bounded(0.5, gt=0.0, le=1.0)
+    """Share of the training steps over which the noise decays (then it stays at the end value)."""
+    warmup_steps: int = bounded(10_000, ge=0, le=100_000_000)
+    """Transitions of uniform random actions before learning starts (N_warm)."""
+    update_to_data: float = bounded(1.0, gt=0.0, le=64.0)
+    """Gradient updates per collected transition; on CPU the updates set the wall-clock."""
+
+
+@dataclass(frozen=True)
+class PPOConfig(Section):
+    """PPO with the paper's settings (SPEC section 7); the rest are SB3's defaults."""
+
+    section = "ppo"
+    learning_rate: float = bounded(3e-5, gt=0.0, le=1.0)
+    """Adam learning rate."""
+    hidden_layers: int = bounded(3, ge=1, le=8)
+    """Hidden layers of the policy and value networks."""
+    hidden_units: int = bounded(256, ge=1, le=4096)
+    """Units per hidden layer."""
+    gamma: float = bounded(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    gae_lambda: float = bounded(0.95, ge=0.0, le=1.0)
+    """GAE lambda."""
+    n_steps: int = bounded(256, ge=1, le=1_000_000)
+    """Rollout length per environment before each update (256 = one episode)."""
+    batch_size: int = bounded(256, ge=1, le=1_000_000)
+    """Minibatch size."""
+    n_epochs: int = bounded(10, ge=1, le=1000)
+    """Passes over each rollout."""
+    clip_range: float = bounded(0.2, gt=0.0, le=10.0)
+    """PPO ratio clip."""
+    ent_coef: float = bounded(0.0, ge=0.0, le=10.0)
+    """Entropy bonus."""
+    vf_coef: float = bounded(0.5, ge=0.0, le=10.0)
+    """Value-loss weight."""
+    max_grad_norm: float = bounded(0.5, gt=0.0, le=1e6)
+    """Gradient-norm clip."""
+
+
+@dataclass(frozen=True)
+class RunConfig(Section):
+    """What to train, for how long, and how it is evaluated and checkpointed."""
+
+    section = "run"
+    algo: Annotated[Literal["td3", "ppo"], tyro.conf.arg(aliases=("--algo",))] = "td3"
+    """Algorithm."""
+    mode: Annotated[Literal["centralized", "shared"], tyro.conf.arg(aliases=("--mode",))] = "centralized"
+    """'centralized': one agent controls all UAVs; 'shared': one policy acting for each UAV."""
+    vec_env: Literal["native", "supersuit", "dummy"] = "native"
+    """Environment backend: the native batched VecEnv; SuperSuit (shared only); or SB3's
+    DummyVecEnv over the gymnasium centralized env (centralized only)."""
+    num_worlds: int = bounded(1, ge=1, le=4096)
+    """Worlds simulated in parallel (each episode round yields this many episodes)."""
+    episodes: int = bounded(46_000, ge=1, le=100_000_000)
+    """Training episodes (of episode.max_steps steps), counted over all worlds."""
+    eval_every_episodes: int = bounded(500, ge=1, le=100_000_000)
+    """Evaluate on eval-a and eval-b after about this many training episodes."""
+    eval_episodes: int = bounded(1, ge=1, le=10_000)
+    """Episodes (fixed seeds) per evaluation scenario."""
+    checkpoint_every_episodes: int = bounded(500, ge=1, le=100_000_000)
+    """Checkpoint after about this many training episodes (and at the end and on Ctrl-C)."""
+    keep_checkpoints: int = bounded(2, ge=1, le=1000)
+    """Most recent checkpoints kept on disk."""
+    seed: Annotated[int, tyro.conf.arg(aliases=("--seed",))] = bounded(0, ge=0, le=2**31 - 1)
+    """Seed of the environments, the networks and the exploration."""
+    torch_threads: int = bounded(1, ge=1, le=256)
+    """torch intra-op threads (1 measured fastest on 2 cores, SPEC section 8)."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def _check(self) -> None:
+        if self.vec_env == "supersuit" and self.mode != "shared":
+            self.fail("vec_env", "got 'supersuit'; allowed only with run.mode 'shared'")
+        if self.vec_env == "dummy" and self.mode != "centralized":
+            self.fail("vec_env", "got 'dummy'; allowed only with run.mode 'centralized'")
+
+
+TRAIN_SECTIONS = {"run": RunConfig, "td3": TD3Config, "ppo": PPOConfig}
+
+
+@dataclass(frozen=True)
+class TrainConfig(Section):
+    """A whole training run: run settings, both algorithms' hyperparameters, and the env."""
+
+    run: RunConfig = dataclasses.field(default_factory=RunConfig)
+    td3: TD3Config = dataclasses.field(default_factory=TD3Config)
+    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+
+    @property
+    def rounds(self) -> int:
+        """Episode rounds: every world runs one episode per round."""
+        return -(-self.run.episodes // self.run.num_worlds)
+
+    @property
+    def total_steps(self) -> int:
+        """Environment transitions over the whole run (all worlds and, in shared mode, agents)."""
+        return self.rounds * self.run.num_worlds * self.env.episode.max_steps * self.agents_per_world
+
+    @property
+    def agents_per_world(self) -> int:
+        """SB3 environments per world: 1 centralized, one per UAV shared."""
+        return 1 if self.run.mode == "centralized" else self.env.n_uavs
+
+
+TRAIN_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "quick": {
+        "run": {"num_worlds": 8, "episodes": 960, "eval_every_episodes": 80, "eval_episodes": 2,
+                "checkpoint_every_episodes": 160},
+        "td3": {"buffer_size": 250_000, "warmup_steps": 8_192, "update_to_data": 0.25,
+                "exploration_decay_fraction": 0.6},
+        "ppo": {"n_steps": 256, "batch_size": 512},
+        # The paper's polar heading mapping puts its +-180 deg seam where a tanh actor saturates;
+        # on this budget centralized TD3 then parks UAVs on the west edge (see README, Model).
+        "env": {"uavs": {"action_mapping": "cartesian"}},
+    },
+    "smoke": {
+        "run": {"num_worlds": 2, "episodes": 4, "eval_every_episodes": 2, "eval_episodes": 1,
+                "checkpoint_every_episodes": 2, "progress": False},
+        "td3": {"hidden_layers": 2, "hidden_units": 32, "buffer_size": 2_000, "batch_size": 32,
+                "warmup_steps": 32},
+        "ppo": {"hidden_layers": 2, "hidden_units": 32, "n_steps": 16, "batch_size": 32, "n_epochs": 2},
+        "env": {"episode": {"max_steps": 16}},
+    },
+}
+"""Training presets: overrides of the paper's settings. Each keeps the algorithms' paper
+hyperparameters except what the budget forces (network size, buffer, worlds, update ratio)."""
+
+
+def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = _merge(out.get(key, {}), value) if isinstance(value, Mapping) else value
+    return out
+
+
+def train_config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
+    """Strictly build a TrainConfig from nested mappings (unknown keys are refused)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"train config: got {type(data).__name__}; expected a mapping")
+    allowed = [*TRAIN_SECTIONS, "env"]
+    for key in data:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1)
+            raise ConfigError(f"unknown key '{key}'" + (f"; did you mean '{close[0]}'?" if close else "")
+                              + f" Valid keys: {', '.join(allowed)}")
+    sections = {name: section_from_dict(cls, data[name], f"{name}.") for name, cls in TRAIN_SECTIONS.items()
+                if name in data}
+    env = config_from_dict(data.get("env", {}))
+    return TrainConfig(env=env, **sections)
+
+
+def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """Plain nested dict (for YAML/JSON) of a TrainConfig."""
+    data = {name: config_to_dict(getattr(config, name)) for name in TRAIN_SECTIONS}
+    data["env"] = config_to_dict(config.env)
+    return data
+
+
+def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "paper",
+                      env: EnvConfig | Mapping[str, Any] | str | None = None,
+                      **overrides: Any) -> TrainConfig:
+    """Resolve a TrainConfig from a preset name (or a YAML/JSON file or mapping) and overrides.
+
+    Args:
+        preset: 'paper', 'quick', 'smoke', a path, or a nested mapping.
+        env: the environment (an EnvConfig, mapping, env preset name or path) in place of the
+            paper's; a training preset's own env overrides (such as smoke's short episodes)
+            still apply on top.
+        **overrides: ``section=dict(...)`` or ``section__field=value`` for run/td3/ppo, and
+            ``env__<section>__<field>=value`` for the environment (applied last).
+
+    Raises:
+        ConfigError: naming the offending key or field and what is allowed.
+    """
+    preset_env: Mapping[str, Any] = {}
+    if preset is None or (isinstance(preset, str) and preset in TRAIN_PRESETS):
+        preset_env = TRAIN_PRESETS[preset or "paper"].get("env", {})
+        data = _merge(train_config_to_dict(TrainConfig()), TRAIN_PRESETS[preset or "paper"])
+    elif isinstance(preset, Mapping):
+        data = train_config_to_dict(train_config_from_dict(preset))
+    elif isinstance(preset, (str, os.PathLike)) and str(preset).endswith((".yaml", ".yml", ".json")):
+        data = train_config_to_dict(train_config_from_dict(read_mapping(preset)))
+    else:
+        raise ConfigError(f"preset: got {preset!r}; allowed: {', '.join(TRAIN_PRESETS)} or a YAML/JSON path")
+    env_overrides: dict[str, Any] = {}
+    for key, value in overrides.items():
+        section, sep, name = key.replace("__", ".").partition(".")
+        if section == "env" and sep:
+            env_overrides[name] = value
+        elif section in TRAIN_SECTIONS and sep:
+            data[section][name] = value
+        elif section in TRAIN_SECTIONS and isinstance(value, Mapping):
+            data[section].update(value)
+        else:
+            raise ConfigError(f"unknown override '{key}'; allowed: run, td3 or ppo as section=dict(...) or "
+                              "section__field=value, and env__<section>__<field>=value")
+    base_env = config_from_dict(data["env"]) if env is None else make_config(env, **preset_env)
+    data["env"] = config_to_dict(make_config(base_env, **env_overrides))
+    return train_config_from_dict(data)
+
+
+def save_train_config(config: TrainConfig, path: str | os.PathLike) -> None:
+    """Atomically write a TrainConfig as YAML or JSON."""
+    write_mapping(train_config_to_dict(config), path)
+
+
+def load_train_config(path: str | os.PathLike) -> TrainConfig:
+    """Load a TrainConfig written by `save_train_config`."""
+    return train_config_from_dict(read_mapping(path))

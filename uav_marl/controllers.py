@@ -1,0 +1,195 @@
+"""Controllers that need no learning, behind the same `Policy` interface as trained agents.
+
+- `static`: commands no move, so the UAVs drift with the wind (no compensation at all);
+- `hover_oracle`: knows its hotspot's centre and the wind, flies to the centre and cancels the
+  wind every step (the paper's "static UAV-BSs above hotspots" reference);
+- `aoa_follow`: GPS-free feedback on the UAV's own observation only: it flies along the AoA
+  circular mean, with a step length from the AoA spread, and so corrects wind drift afterwards;
+- `position_oracle`: each step, the positions that maximise R_fair for the true next UE
+  positions under the expected channel, by projected gradient ascent from the hover positions
+  within what r_max and the wind allow: the upper bound a policy can approach.
+
+Oracles read the world (hotspot tracks and the episode's wind) through `reset`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from uav_marl.config import EnvConfig
+from uav_marl.core import World, WorldStep
+from uav_marl.core.channel import Channel
+from uav_marl.core.geometry import area_bounds, clip, move_to_action, norm2d
+from uav_marl.core.radio import effective_sinr, fair_rate, link_weights, ue_rates_mbps
+
+
+class StaticController:
+    """No commanded move: r = 0 every step."""
+
+    name = "static"
+
+    def __init__(self, config: EnvConfig) -> None:
+        self.config = config
+
+    def reset(self, world: World) -> None:
+        pass
+
+    def act(self, step: WorldStep) -> np.ndarray:
+        actions = np.zeros(step.uav_position.shape)
+        actions[..., 1] = -1.0  # distance 0
+        return actions
+
+
+class HoverOracle:
+    """Flies to its hotspot's next centre and cancels the coming step's wind (kinematic model)."""
+
+    name = "hover_oracle"
+
+    def __init__(self, config: EnvConfig) -> None:
+        self.config = config
+        self.world: World | None = None
+
+    def reset(self, world: World) -> None:
+        self.world = world
+
+    def target_moves(self, step: WorldStep) -> np.ndarray:
+        """Moves (B, D, 2) that would put each UAV on its hotspot's centre after the step."""
+        world = self.world
+        centre_next = world.batched_tracks[min(step.t + 1, world.max_steps)]
+        return centre_next - step.uav_position - world.wind[step.t][:, None, :] * self.config.world.dt
+
+    def act(self, step: WorldStep) -> np.ndarray:
+        return move_to_action(self.target_moves(step), self.config.uavs.r_max, self.config.uavs.action_mapping)
+
+
+class AoAFollow:
+    """GPS-free feedback from the UAV's own AoA statistics (and nothing else).
+
+    The AoA circular mean points at the UEs; the spread 1 - R shrinks as the UAV moves away.
+    The controller inverts the expected spread of a uniform disc of the hotspot's radius seen
+    from horizontal distance rho (tabulated once) to estimate rho, then flies rho along the
+    mean direction, capped at r_max. Wind and hotspot motion are corrected by the feedback of
+    the next step.
+    """
+
+    name = "aoa_follow"
+
+    def __init__(self, config: EnvConfig, samples: int = 4000) -> None:
+        self.config = config
+        obs = config.observation
+        self.direction_slice = slice(2 * obs.history + 1, 2 * obs.history + 3)
+        self.spread_index = 2 * obs.history + 3
+        radius = config.hotspots.radius
+        rng = np.random.default_rng(0)  # a fixed quadrature of the disc, not an episode draw
+        r = radius * np.sqrt(rng.random(samples))
+        theta = 2 * np.pi * rng.random(samples)
+        points = np.stack((r * np.cos(theta), r * np.sin(theta)), -1)
+        self.distances = np.concatenate(([0.0], np.geomspace(radius / 100, 40 * radius, 400)))
+        rel = points[None] - np.stack((-self.distances, np.zeros_like(self.distances)), -1)[:, None]
+        unit = rel / np.maximum(norm2d(rel), 1e-12)[..., None]
+        resultant = norm2d(unit.mean(axis=1))
+        self.spreads = np.maximum.accumulate((1.0 - resultant)[::-1])[::-1]  # non-increasing in distance
+
+    def reset(self, world: World) -> None:
+        pass
+
+    def estimated_distance(self, spread: np.ndarray) -> np.ndarray:
+        """Horizontal distance to the hotspot centre that explains an AoA spread."""
+        return np.interp(-spread, -self.spreads, self.distances)
+
+    def act(self, step: WorldStep) -> np.ndarray:
+        obs = step.observation.astype(np.float64)
+        direction = obs[..., self.direction_slice]
+        distance = self.estimated_distance(obs[..., self.spread_index])
+        return move_to_action(direction * distance[..., None], self.config.uavs.r_max, self.config.uavs.action_mapping)
+
+
+class PositionOracle:
+    """Per step, the UAV positions maximising expected R_fair over the reachable discs.
+
+    The objective is R_fair of the true UE positions after the step under the expected channel
+    (path loss weighted by P_LoS, no shadowing, no fading), computed with the simulator's own
+    channel and radio code. Projected gradient ascent (central differences) starts from the
+    hover positions; each UAV stays within r_max of where the wind alone would carry it.
+    """
+
+    name = "position_oracle"
+
+    def __init__(self, config: EnvConfig, iterations: int = 12, step_m: float = 8.0, probe_m: float = 1.0) -> None:
+        self.config = config
+        self.iterations, self.step_m, self.probe_m = iterations, step_m, probe_m
+        channel = dataclasses.replace(config.channel, los="expected", shadowing=False, fading=False)
+        self.expected = dataclasses.replace(config, channel=channel)
+        self.hover = HoverOracle(config)
+        self.low, self.high = area_bounds(config.world)
+        self.height_gap = config.uavs.height - config.hotspots.ue_height
+        self.weights = link_weights(config.n_uavs)
+        self.channels: dict[int, Channel] = {}
+
+    def reset(self, world: World) -> None:
+        self.world = world
+        self.hover.reset(world)
+
+    def _channel(self, batch: int) -> Channel:
+        if batch not in self.channels:
+            channel = Channel(self.expected, batch)
+            channel.reset(None, None, None)  # nothing random is left to draw
+            self.channels[batch] = channel
+        return self.channels[batch]
+
+    def expected_fair_rate(self, positions: np.ndarray, ues: np.ndarray) -> np.ndarray:
+        """Expected R_fair (B,) of UAV positions (B, D, 2) for UE positions (B, D, N, 2)."""
+        channel = self._channel(positions.shape[0])
+        dx = ues[..., 0, None] - positions[:, None, None, :, 0]
+        dy = ues[..., 1, None] - positions[:, None, None, :, 1]
+        squared = dx * dx + dy * dy
+        rx = channel.link_power(np.sqrt(squared), np.sqrt(squared + self.height_gap ** 2))
+        sinr = effective_sinr(rx, None, channel.noise_mw, self.weights)
+        return fair_rate(ue_rates_mbps(sinr, self.config.channel.bandwidth_mhz), self.config.metrics.rate_floor_mbps)
+
+    def _project(self, positions: np.ndarray, drifted: np.ndarray) -> np.ndarray:
+        offset = positions - drifted
+        length = norm2d(offset)[..., None]
+        r_max = self.config.uavs.r_max
+        inside = drifted + offset * np.minimum(1.0, r_max / np.maximum(length, 1e-12))
+        return clip(inside, self.low, self.high)
+
+    def act(self, step: WorldStep) -> np.ndarray:
+        world, dt = self.world, self.config.world.dt
+        wind = world.wind[step.t][:, None, :] * dt
+        drifted = step.uav_position + wind
+        t_next = min(step.t + 1, world.max_steps)
+        ues = world.batched_tracks[t_next][:, :, None, :] + world.offsets
+        positions = self._project(step.uav_position + self.hover.target_moves(step), drifted)
+        best = self.expected_fair_rate(positions, ues)
+        batch, n_uavs, _ = positions.shape
+        step_m = self.step_m
+        for _ in range(self.iterations):
+            gradient = np.zeros_like(positions)
+            for d in range(n_uavs):
+                for axis in range(2):
+                    probe = np.zeros_like(positions)
+                    probe[:, d, axis] = self.probe_m
+                    gradient[:, d, axis] = (self.expected_fair_rate(positions + probe, ues)
+                                            - self.expected_fair_rate(positions - probe, ues)) / (2 * self.probe_m)
+            norm = np.maximum(norm2d(gradient.reshape(batch, -1, 2)).max(axis=1), 1e-12)[:, None, None]
+            candidate = self._project(positions + step_m * gradient / norm, drifted)
+            value = self.expected_fair_rate(candidate, ues)
+            better = value > best
+            positions = np.where(better[:, None, None], candidate, positions)
+            best = np.maximum(best, value)
+            step_m *= 0.7
+        return move_to_action(positions - drifted, self.config.uavs.r_max, self.config.uavs.action_mapping)
+
+
+CONTROLLERS = {cls.name: cls for cls in (StaticController, HoverOracle, AoAFollow, PositionOracle)}
+"""Controllers by name."""
+
+
+def make_controller(name: str, config: EnvConfig):
+    """The controller called `name` for `config`."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"controller: got {name!r}; allowed: {', '.join(CONTROLLERS)}")
+    return CONTROLLERS[name](config)

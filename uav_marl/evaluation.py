@@ -1,0 +1,272 @@
+"""Evaluation: roll policies out on the paper's scenarios, summarise with bootstrap intervals,
+and sweep the mean wind speed.
+
+Episodes of one (policy, wind, scenario) run in lockstep as one batch of worlds seeded by the
+evaluation seed, so every policy meets exactly the same episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from uav_marl.config import ConfigError, EnvConfig, atomic_write_text, config_to_dict, make_config, scenario_config
+from uav_marl.core import World
+from uav_marl.core.episode import DETAILED_METRICS, EpisodeMetrics
+from uav_marl.policy import Policy
+
+EVAL_SEED = 20_240_601
+"""Seed of the evaluation episodes: fixed, so that every policy meets the same episodes."""
+SUMMARY_METRICS = ("reward", "r_fair", "sum_throughput_mbps", "rate_p5_mbps", "service_availability",
+                   "hotspot_distance_m")
+"""The metrics the summary reports with intervals."""
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One evaluation episode of one world, step by step (t = 0..T)."""
+
+    uav_position: np.ndarray
+    """(T + 1, D, 2)"""
+    hotspot_centre: np.ndarray
+    """(T + 1, D, 2)"""
+    ue_position: np.ndarray
+    """(T + 1, D, N, 2)"""
+    wind: np.ndarray
+    """(T + 1, 2), zero at t = 0"""
+    drift: np.ndarray
+    """(T + 1, D)"""
+    actions: np.ndarray
+    """(T, D, 2) the policy's outputs"""
+    ue_sinr_db: np.ndarray
+    """(T + 1, D, N)"""
+    ue_rate_mbps: np.ndarray
+    """(T + 1, D, N)"""
+    aoa_spread: np.ndarray
+    """(T + 1, D) from the observation"""
+    r_fair: np.ndarray
+    """(T + 1,)"""
+    reward: np.ndarray
+    """(T,) team reward (mean over agents)"""
+
+
+def run_episodes(policy: Policy, config: EnvConfig, scenario: str, episodes: int = 1, seed: int = EVAL_SEED,
+                 record: bool = False) -> tuple[list[dict[str, Any]], list[Trajectory]]:
+    """Run `episodes` episodes of `scenario` with `policy` (one batch of worlds, in lockstep).
+
+    Returns:
+        one dict per episode with the episode means of every reported metric, and, when
+        `record`, one `Trajectory` per episode.
+    """
+    cfg = scenario_config(config, scenario)
+    world = World(cfg, batch_size=episodes)
+    step = world.reset(seed=seed)
+    policy.reset(world)
+    metrics = EpisodeMetrics(cfg.metrics, detailed=True)
+    steps, actions = [step], []
+    while not step.truncated:
+        action = policy.act(step)
+        step = world.step(action)
+        metrics.add(step)
+        if record:
+            steps.append(step)
+            actions.append(action)
+    means = metrics.means()
+    rows = [{"scenario": scenario, "episode": k, **{name: float(v[k]) for name, v in means.items()}}
+            for k in range(episodes)]
+    trajectories = [_trajectory(steps, actions, k, 2 * cfg.observation.history + 3) for k in range(episodes)] \
+        if record else []
+    return rows, trajectories
+
+
+def _trajectory(steps: list, actions: list, k: int, spread_index: int) -> Trajectory:
+    def stack(name: str) -> np.ndarray:
+        return np.stack([getattr(s, name)[k] for s in steps])
+
+    return Trajectory(
+        uav_position=stack("uav_position"), hotspot_centre=stack("hotspot_centre"), ue_position=stack("ue_position"),
+        wind=stack("wind"), drift=stack("drift"), actions=np.stack([a[k] for a in actions]),
+        ue_sinr_db=stack("ue_sinr_db"), ue_rate_mbps=stack("ue_rate_mbps"),
+        aoa_spread=np.stack([s.observation[k, :, spread_index] for s in steps]),
+        r_fair=stack("r_fair"), reward=np.stack([s.reward[k].mean() for s in steps[1:]]),
+    )
+
+
+def evaluate(policies: Mapping[str, Policy], config: EnvConfig, scenarios: Sequence[str] = ("eval-a", "eval-b"),
+             winds: Sequence[str] = ("paper",), episodes: int = 5, seed: int = EVAL_SEED) -> pd.DataFrame:
+    """Per-episode metrics of every policy on every (wind preset, scenario)."""
+    rows = []
+    for wind in winds:
+        cfg = make_config(config, wind=wind)
+        for name, policy in policies.items():
+            for scenario in scenarios:
+                episode_rows, _ = run_episodes(policy, cfg, scenario, episodes, seed)
+                rows += [{"policy": name, "wind": wind, **row} for row in episode_rows]
+    return pd.DataFrame(rows)
+
+
+def bootstrap_interval(values: np.ndarray, confidence: float = 0.95, resamples: int = 2000,
+                       seed: int = 0) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the mean of `values`."""
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) < 2:
+        return float(values.mean()), float(values.mean())
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(means, [alpha, 1.0 - alpha])
+    return float(min(low, values.mean())), float(max(high, values.mean()))
+
+
+def summarize(episodes: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS,
+              by: Sequence[str] = ("policy", "wind", "scenario")) -> pd.DataFrame:
+    """Mean and 95% bootstrap interval of each metric per group."""
+    rows = []
+    for keys, group in episodes.groupby(list(by), sort=False):
+        row: dict[str, Any] = dict(zip(by, keys, strict=True))
+        row["episodes"] = len(group)
+        for metric in metrics:
+            low, high = bootstrap_interval(group[metric].to_numpy())
+            row[metric], row[f"{metric}_low"], row[f"{metric}_high"] = float(group[metric].mean()), low, high
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
+               speeds: Sequence[float] = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0), scenarios: Sequence[str] = ("eval-a", "eval-b"), episodes: int = 3, seed: int = EVAL_SEED) -> pd.DataFrame:
+    """R_fair (and the other metrics) against the mean wind speed, all wind components on."""
+    rows = []
+    for speed in speeds:
+        cfg = make_config(config, wind="paper", wind__constant_speed=float(speed))
+        for name, policy in policies.items():
+            for scenario in scenarios:
+                episode_rows, _ = run_episodes(policy, cfg, scenario, episodes, seed)
+                rows += [{"policy": name, "wind_speed": float(speed), **row} for row in episode_rows]
+    return pd.DataFrame(rows)
+
+
+def markdown_summary(summary: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS) -> str:
+    """A markdown table 'mean [low, high]' per group and metric."""
+    keys = [c for c in ("policy", "wind", "scenario", "wind_speed") if c in summary]
+    header = "| " + " | ".join([*keys, "episodes", *metrics]) + " |"
+    lines = [header, "|" + "---|" * (len(keys) + 1 + len(metrics))]
+    for _, row in summary.iterrows():
+        cells = [str(row[k]) for k in keys] + [str(int(row["episodes"]))]
+        cells += [f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]" for m in metrics]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_frame(frame: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Atomically write a DataFrame as CSV."""
+    atomic_write_text(path, frame.to_csv(index=False))
+
+
+def save_evaluation(out: str | os.PathLike, episodes: pd.DataFrame, summary: pd.DataFrame,
+                    sweep: pd.DataFrame | None, info: Mapping[str, Any]) -> Path:
+    """Write episodes.csv, summary.csv, summary.md, sweep.csv and evaluation.json into `out`."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_frame(episodes, out / "episodes.csv")
+    write_frame(summary, out / "summary.csv")
+    atomic_write_text(out / "summary.md", markdown_summary(summary) + "\n")
+    if sweep is not None:
+        write_frame(sweep, out / "sweep.csv")
+    atomic_write_text(out / "evaluation.json", json.dumps(dict(info), indent=2, default=str) + "\n")
+    return out
+
+
+def check_compatible(configs: Sequence[EnvConfig]) -> None:
+    """Raise unless policies trained on `configs` observe and act in the same way."""
+    for other in configs[1:]:
+        for field in ("observation", "hotspots"):
+            if getattr(other, field) != getattr(configs[0], field):
+                raise ConfigError(f"the runs disagree on env.{field}; evaluate them separately")
+
+
+TRAJECTORY_SCENARIOS = ("eval-a", "eval-b")
+
+
+def save_trajectories(path: str | os.PathLike, trajectories: Mapping[str, Mapping[str, Trajectory]]) -> None:
+    """Save {scenario: {policy: Trajectory}} as one .npz (keys 'scenario/policy/field')."""
+    arrays = {f"{scenario}/{policy}/{field.name}": getattr(t, field.name)
+              for scenario, by_policy in trajectories.items() for policy, t in by_policy.items()
+              for field in dataclasses.fields(Trajectory)}
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def load_trajectories(path: str | os.PathLike) -> dict[str, dict[str, Trajectory]]:
+    """Inverse of `save_trajectories`."""
+    grouped: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    with np.load(path) as data:
+        for key in data.files:
+            scenario, policy, field = key.split("/")
+            grouped.setdefault(scenario, {}).setdefault(policy, {})[field] = data[key]
+    return {s: {p: Trajectory(**fields) for p, fields in by_policy.items()} for s, by_policy in grouped.items()}
+
+
+def run_evaluation(policies: Mapping[str, Policy], config: EnvConfig, algorithms: Mapping[str, str],
+                   out: str | os.PathLike, scenarios: Sequence[str] = ("eval-a", "eval-b", "random"),
+                   winds: Sequence[str] = ("paper",), episodes: int = 10, seed: int | None = None,
+                   sweep_speeds: Sequence[float] = (), sweep_episodes: int = 3,
+                   targets: Sequence[str] = (), progress: bool = True) -> Path:
+    """Evaluate, summarise, sweep and record trajectories; write everything into `out`."""
+    from tqdm import tqdm
+
+    seed = EVAL_SEED if seed is None else seed
+    units = len(policies) * (1 + bool(sweep_speeds))
+    with tqdm(total=units, desc="evaluate", unit="policy", disable=not progress) as bar:
+        frames, sweeps, trajectories = [], [], {s: {} for s in TRAJECTORY_SCENARIOS}
+        for name, policy in policies.items():
+            frames.append(evaluate({name: policy}, config, scenarios, winds, episodes, seed))
+            for scenario in TRAJECTORY_SCENARIOS:
+                _, recorded = run_episodes(policy, config, scenario, 1, seed, record=True)
+                trajectories[scenario][name] = recorded[0]
+            bar.update()
+            if sweep_speeds:
+                sweeps.append(wind_sweep({name: policy}, config, sweep_speeds, TRAJECTORY_SCENARIOS,
+                                         sweep_episodes, seed))
+                bar.update()
+    episodes_frame = pd.concat(frames, ignore_index=True)
+    summary = summarize(episodes_frame)
+    overall = summarize(episodes_frame[episodes_frame["scenario"].isin(TRAJECTORY_SCENARIOS)],
+                        by=("policy", "wind"))
+    sweep = pd.concat(sweeps, ignore_index=True) if sweeps else None
+    out = save_evaluation(out, episodes_frame, summary, sweep, {
+        "targets": list(targets) or list(policies), "algorithms": dict(algorithms), "scenarios": list(scenarios),
+        "winds": list(winds), "episodes": episodes, "seed": seed, "sweep_speeds": list(sweep_speeds),
+        "sweep_episodes": sweep_episodes, "env": config_to_dict(config)})
+    write_frame(overall, Path(out) / "summary_eval_scenarios.csv")
+    save_trajectories(Path(out) / "trajectories.npz", trajectories)
+    return Path(out)
+
+
+__all__ = [
+    "DETAILED_METRICS",
+    "EVAL_SEED",
+    "SUMMARY_METRICS",
+    "Trajectory",
+    "bootstrap_interval",
+    "check_compatible",
+    "evaluate",
+    "load_trajectories",
+    "markdown_summary",
+    "run_episodes",
+    "run_evaluation",
+    "save_evaluation",
+    "save_trajectories",
+    "summarize",
+    "wind_sweep",
+    "write_frame",
+]

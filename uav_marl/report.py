@@ -1,0 +1,247 @@
+"""The reproduction report: the paper's figures, trajectories, the wind-resilience curve, and
+one table of every policy and controller next to the paper's reported values.
+
+Figures are drawn with matplotlib's object API on Agg canvases (no display needed) and saved
+atomically; `build_report` writes them with a ``report.md`` that links them.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from uav_marl.config import EnvConfig, atomic_write_text
+from uav_marl.core.wind import wind_profile
+from uav_marl.evaluation import SUMMARY_METRICS, Trajectory
+from uav_marl.render import colour
+
+PAPER_VALUES = {"td3": {"r_fair": 22.0, "reward": 0.65}, "ppo": {"r_fair": 16.0}}
+"""The paper's reported evaluation values (Fig. 2 c, d): TD3 about 22 and 0.65, PPO about 16."""
+FIGURE_SIZE = (8.0, 6.0)
+DPI = 100
+
+
+def save_figure(figure: Figure, path: str | os.PathLike) -> Path:
+    """Render `figure` to PNG at `path` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(figure)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        figure.savefig(tmp, dpi=DPI)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def wind_figure(config: EnvConfig, steps: int = 256, seed: int = 0) -> Figure:
+    """The paper's Fig. 1: the four wind input profiles (speed along the mean direction, m/s)."""
+    profile = wind_profile(config.wind, steps=steps, seed=seed, direction_deg=0.0)
+    figure = Figure(figsize=FIGURE_SIZE)
+    axes = figure.subplots(2, 2, sharex=True)
+    panels = (("(a) constant", profile.constant), ("(b) shear", profile.shear), ("(c) gust", profile.gust),
+              ("(d) turbulence (x and y)", profile.turbulence))
+    t = np.arange(steps)
+    for ax, (title, values) in zip(axes.ravel(), panels, strict=True):
+        ax.plot(t, values[:, 0, 0], lw=1.2, label="x")
+        if title.startswith("(d)"):
+            ax.plot(t, values[:, 0, 1], lw=1.0, alpha=0.7, label="y")
+            ax.legend(fontsize=7)
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel("wind (m/s)", fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("step", fontsize=8)
+    figure.suptitle("Wind input profiles", fontsize=10)
+    figure.tight_layout()
+    return figure
+
+
+def _band(ax: Any, x: np.ndarray, mean: np.ndarray, low: np.ndarray, high: np.ndarray, label: str, c: str) -> None:
+    ax.plot(x, mean, color=c, lw=1.4, label=label)
+    ax.fill_between(x, low, high, color=c, alpha=0.2, lw=0)
+
+
+def _training_curve(train: pd.DataFrame, metric: str, bins: int = 60) -> tuple[np.ndarray, ...]:
+    """Mean and spread (10th-90th percentile over runs and worlds) of `metric` in episode bins."""
+    edges = np.linspace(0, train["episode"].max(), bins + 1)
+    groups = train.groupby(np.digitize(train["episode"], edges[1:-1]))
+    values = groups[metric]
+    return (groups["episode"].mean().to_numpy(float), values.mean().to_numpy(), values.quantile(0.1).to_numpy(),
+            values.quantile(0.9).to_numpy())
+
+
+def training_figure(runs: Mapping[str, Sequence[Mapping[str, pd.DataFrame]]]) -> Figure:
+    """The paper's Fig. 2: (a) training reward, (b) training R_fair, (c) evaluation reward,
+    (d) evaluation R_fair, per algorithm with the spread across seeds, worlds and episodes.
+
+    Args:
+        runs: algorithm label -> list of runs, each {"train": DataFrame, "eval": DataFrame}.
+    """
+    figure = Figure(figsize=FIGURE_SIZE)
+    axes = figure.subplots(2, 2, sharex=True)
+    for i, (label, group) in enumerate(runs.items()):
+        c = colour(i)
+        train = pd.concat([r["train"] for r in group], ignore_index=True)
+        evaluation = pd.concat([r["eval"] for r in group], ignore_index=True)
+        for ax, metric in ((axes[0, 0], "reward"), (axes[0, 1], "r_fair")):
+            _band(ax, *_training_curve(train, metric), label=label, c=c)
+        for ax, metric in ((axes[1, 0], "reward"), (axes[1, 1], "r_fair")):
+            stats = evaluation.groupby("episode")[metric]
+            x = np.asarray(stats.mean().index, dtype=float)
+            _band(ax, x, stats.mean().to_numpy(), stats.min().to_numpy(), stats.max().to_numpy(), label=label, c=c)
+    titles = ("(a) training reward", "(b) training R_fair", "(c) evaluation reward (eval-a, eval-b)",
+              "(d) evaluation R_fair (eval-a, eval-b)")
+    for ax, title in zip(axes.ravel(), titles, strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("training episode", fontsize=8)
+    figure.tight_layout()
+    return figure
+
+
+def trajectory_figure(trajectories: Mapping[str, Trajectory], config: EnvConfig, scenario: str) -> Figure:
+    """Per-UAV paths (one panel per policy) over the hotspot tracks, for one scenario."""
+    n = len(trajectories)
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    figure = Figure(figsize=(2.6 * cols, 3.6 * rows))
+    axes = np.atleast_1d(figure.subplots(rows, cols, squeeze=False)).ravel()
+    world = config.world
+    for ax, (name, trajectory) in zip(axes, trajectories.items(), strict=False):
+        for d in range(trajectory.uav_position.shape[1]):
+            c = colour(d)
+            ax.plot(trajectory.hotspot_centre[:, d, 0], trajectory.hotspot_centre[:, d, 1], color=c, lw=3, alpha=0.25)
+            ax.plot(trajectory.uav_position[:, d, 0], trajectory.uav_position[:, d, 1], color=c, lw=1.0)
+            ax.plot(*trajectory.uav_position[0, d], marker="o", color=c, ms=4)
+            ax.plot(*trajectory.uav_position[-1, d], marker="^", color=c, ms=6, mec="black", mew=0.5)
+        ax.set_xlim(world.x_min, world.x_max)
+        ax.set_ylim(world.y_min, world.y_max)
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}\nR_fair {trajectory.r_fair[1:].mean():.1f}", fontsize=8)
+        ax.tick_params(labelsize=6)
+    for ax in axes[n:]:
+        ax.set_axis_off()
+    figure.suptitle(f"UAV trajectories ({scenario}; o start, ^ end; wide lines: hotspot tracks)", fontsize=9)
+    figure.tight_layout()
+    return figure
+
+
+def sweep_figure(sweep: pd.DataFrame) -> Figure:
+    """R_fair against the mean wind speed, per policy (mean and range over episodes)."""
+    figure = Figure(figsize=FIGURE_SIZE)
+    ax = figure.subplots()
+    for i, (name, group) in enumerate(sweep.groupby("policy", sort=False)):
+        stats = group.groupby("wind_speed")["r_fair"]
+        _band(ax, np.asarray(stats.mean().index, float), stats.mean().to_numpy(), stats.min().to_numpy(),
+              stats.max().to_numpy(), label=name, c=colour(i))
+    ax.set_xlabel("mean wind speed |v0| (m/s), all components on")
+    ax.set_ylabel("R_fair (eval-a, eval-b)")
+    ax.set_title("Wind resilience")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    figure.tight_layout()
+    return figure
+
+
+def comparison_table(summary: pd.DataFrame, algorithms: Mapping[str, str], metrics: Sequence[str] = SUMMARY_METRICS,
+                     wind: str | None = None) -> str:
+    """Markdown: every policy and controller on eval-a and eval-b together, with the paper's values.
+
+    Args:
+        summary: `summarize` output grouped by policy (and wind) over the evaluation scenarios.
+        algorithms: policy name -> 'td3' / 'ppo' for trained policies (their paper values).
+        wind: the wind preset to show (default: the first one in the summary).
+    """
+    rows = summary if "wind" not in summary else summary[summary["wind"] == (wind or summary["wind"].iloc[0])]
+    header = ["policy", *metrics, "paper (R_fair / reward)"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for _, row in rows.iterrows():
+        paper = PAPER_VALUES.get(algorithms.get(row["policy"], ""), {})
+        paper_cell = " / ".join(f"~{paper[k]:g}" if k in paper else "-" for k in ("r_fair", "reward")) if paper else "-"
+        cells = [str(row["policy"])] + [f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]"
+                                        for m in metrics]
+        lines.append("| " + " | ".join([*cells, paper_cell]) + " |")
+    return "\n".join(lines)
+
+
+def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, Sequence[Mapping[str, pd.DataFrame]]],
+                 summary: pd.DataFrame, algorithms: Mapping[str, str],
+                 trajectories: Mapping[str, Mapping[str, Trajectory]], sweep: pd.DataFrame | None, notes: Sequence[str] = ()) -> Path:
+    """Write every figure and ``report.md`` into `out`; returns the report's path."""
+    out = Path(out)
+    figures = {"fig1_wind_profiles.png": wind_figure(config)}
+    if runs:
+        figures["fig2_training.png"] = training_figure(runs)
+    for scenario, by_policy in trajectories.items():
+        figures[f"trajectories_{scenario}.png"] = trajectory_figure(by_policy, config, scenario)
+    if sweep is not None and len(sweep):
+        figures["wind_resilience.png"] = sweep_figure(sweep)
+    for name, figure in figures.items():
+        save_figure(figure, out / name)
+    table = comparison_table(summary, algorithms)
+    atomic_write_text(out / "comparison.md", table + "\n")
+    sections = ["# uav-marl reproduction report", "", *notes, "",
+                "## Evaluation (eval-a and eval-b, mean [95% bootstrap interval])", "", table, ""]
+    captions = {"fig1_wind_profiles.png": "Fig. 1: wind input profiles",
+                "fig2_training.png": "Fig. 2: TD3 vs PPO during training and evaluation",
+                "wind_resilience.png": "R_fair against the mean wind speed"}
+    for name in figures:
+        caption = captions.get(name, name.removesuffix(".png").replace("_", " "))
+        sections += [f"## {caption}", "", f"![{name}]({name})", ""]
+    report = out / "report.md"
+    atomic_write_text(report, "\n".join(sections))
+    return report
+
+
+def _label(config: Any, modes: set[str]) -> str:
+    """'TD3' / 'PPO', with the mode when the report mixes centralized and shared runs."""
+    label = config.run.algo.upper()
+    return f"{label} ({config.run.mode})" if len(modes) > 1 else label
+
+
+def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.PathLike],
+                        out: str | os.PathLike) -> Path:
+    """Build the report from an evaluation folder and run directories; returns report.md."""
+    import json
+
+    from uav_marl.config import config_from_dict
+    from uav_marl.evaluation import load_trajectories
+    from uav_marl.train.config import load_train_config
+
+    evaluation = Path(evaluation)
+    info = json.loads((evaluation / "evaluation.json").read_text())
+    config = config_from_dict(info["env"])
+    summary = pd.read_csv(evaluation / "summary_eval_scenarios.csv")
+    sweep_path = evaluation / "sweep.csv"
+    sweep = pd.read_csv(sweep_path) if sweep_path.exists() else None
+    trajectories = load_trajectories(evaluation / "trajectories.npz")
+    run_configs = {Path(r): load_train_config(Path(r) / "config.yaml") for r in runs}
+    modes = {c.run.mode for c in run_configs.values()}
+    curves: dict[str, list[dict[str, pd.DataFrame]]] = {}
+    notes = [f"Evaluation: {info['episodes']} episodes per policy and scenario ({', '.join(info['scenarios'])}), "
+             f"wind {', '.join(info['winds'])}, evaluation seed {info['seed']}; intervals are 95% percentile "
+             "bootstrap intervals of the mean over episodes. The table pools eval-a and eval-b."]
+    for run, run_config in run_configs.items():
+        curves.setdefault(_label(run_config, modes), []).append(
+            {"train": pd.read_csv(run / "metrics" / "train.csv"), "eval": pd.read_csv(run / "metrics" / "eval.csv")})
+        env = run_config.env
+        notes.append(f"Run `{run.name}`: {run_config.run.algo.upper()} {run_config.run.mode}, "
+                     f"{run_config.run.episodes} episodes of {env.episode.max_steps} steps, "
+                     f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}, action mapping '{env.uavs.action_mapping}', reward "
+                     f"'{env.reward.kind}' (c_s = {env.reward.slope:g}, c_m = {env.reward.midpoint:g}).")
+    notes.append("Paper values (Fig. 2 c, d) come from 46k episodes of training; compare budgets before numbers.")
+    return build_report(out, config, curves, summary, info["algorithms"], trajectories, sweep, notes)

@@ -189,11 +189,42 @@ def _demo(argv: Sequence[str]) -> int:
     return 0
 
 
+@dataclass
+class AnimateCommand:
+    """Animate one episode of a trained run or a controller (GIF, or MP4 where ffmpeg is available)."""
+
+    target: tyro.conf.Positional[str]
+    """A run directory or a controller name."""
+    scenario: str = "eval-a"
+    """Start layout: eval-a, eval-b or random."""
+    out: Path = Path("episode.gif")
+    """Output file (.gif or .mp4)."""
+    fps: int = 8
+    """Frames per second."""
+    steps: int | None = None
+    """Steps to animate (default: the whole episode)."""
+    seed: int | None = None
+    """Episode seed (default: the evaluation seed)."""
+
+
+def _animate(argv: Sequence[str]) -> int:
+    from uav_marl.animate import episode_frames, write_animation
+    from uav_marl.evaluation import EVAL_SEED
+
+    command = tyro.cli(AnimateCommand, args=argv, prog="uav-marl animate")
+    policies, config, _ = resolve_policies([command.target], None)
+    frames = episode_frames(next(iter(policies.values())), config, command.scenario,
+                            EVAL_SEED if command.seed is None else command.seed, command.steps)
+    print(write_animation(frames, command.out, command.fps))
+    return 0
+
+
 COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "demo": (_demo, DemoCommand.__doc__ or ""),
     "train": (_train, TrainCommand.__doc__ or ""),
     "evaluate": (_evaluate, EvaluateCommand.__doc__ or ""),
     "report": (_report, ReportCommand.__doc__ or ""),
+    "animate": (_animate, AnimateCommand.__doc__ or ""),
     "bench": (_bench, BenchCommand.__doc__ or ""),
 }
 

@@ -117,7 +117,7 @@ def test_cli_refuses_bad_input_clearly(tmp_path, capsys):
 def test_demo_runs_end_to_end_and_reproduces(tmp_path):
     first = run_demo(tmp_path / "one", preset="smoke", seed=3, episodes=1)
     assert first.name == "report.md" and first.is_file()
-    second = run_demo(tmp_path / "two", preset="smoke", seed=3, episodes=1)
+    run_demo(tmp_path / "two", preset="smoke", seed=3, episodes=1)
     for name in ("episodes.csv", "sweep.csv"):
         pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "one" / "evaluation" / name),
                                       pd.read_csv(tmp_path / "two" / "evaluation" / name))

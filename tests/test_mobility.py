@@ -28,9 +28,7 @@ def test_hotspots_stay_in_the_area_and_reflect():
 def test_reflect_folds_any_overshoot():
     low, high = np.array([0.0]), np.array([10.0])
     positions = np.array([[-3.0], [13.0], [27.0], [-25.0], [10.0]])
-    folded, signs = reflect(positions, low, high)
-    np.testing.assert_allclose(folded.ravel(), [3.0, 7.0, 7.0, 5.0, 10.0])
-    np.testing.assert_array_equal(signs.ravel(), [-1.0, -1.0, 1.0, -1.0, -1.0])
+    np.testing.assert_allclose(reflect(positions, low, high).ravel(), [3.0, 7.0, 7.0, 5.0, 10.0])
 
 
 def test_fast_hotspots_never_escape():

@@ -29,7 +29,9 @@ def test_notebook_executes_at_smoke_size(tmp_path):
     notebook = nbformat.read(NOTEBOOK, as_version=4)
     [parameters] = [c for c in notebook.cells if "parameters" in c.metadata.get("tags", [])]
     parameters.source = parameters.source.replace('WORK_DIR = "notebook-runs"', f'WORK_DIR = "{tmp_path}"')
-    NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    client = NotebookClient(notebook, timeout=600, kernel_name="python3",
+                            resources={"metadata": {"path": str(tmp_path)}})
+    client.execute()
     outputs = [o for c in notebook.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     images = [o for o in outputs if "image/png" in o.get("data", {})]

@@ -13,14 +13,12 @@ import pytest
 from uav_marl.config import make_config
 from uav_marl.core.pathloss import (
     PathLossModel,
-    uma_av_los_pathloss_db,
     uma_av_los_probability,
-    uma_av_nlos_pathloss_db,
     uma_av_shadowing_std_los_db,
     uma_breakpoint_m,
-    uma_los_pathloss_db,
     uma_los_probability,
-    uma_nlos_pathloss_db,
+    uma_los_segments,
+    uma_nlos_law,
 )
 
 H_BS, H_UT, FC = 100.0, 1.5, 2.0
@@ -57,23 +55,37 @@ UMA_AV_NLOS = [(100.0, 84.9624), (1000.0, 116.9624)]
 UMA_AV_PLOS = [(100.0, 1.0), (220.0, 1.0), (500.0, 0.9446021)]
 
 
+UMA = PathLossModel(make_config())
+UMA_AV = PathLossModel(make_config(channel__model="uma_av"))
+
+
+def los_db(model, d):
+    return float(model.pathloss_db(np.array([d]))[0][0])
+
+
+def nlos_db(model, d):
+    return float(model.pathloss_db(np.array([d]))[1][0])
+
+
 @pytest.mark.parametrize(("d", "expected"), UMA_LOS)
 def test_uma_los_both_segments(d, expected):
-    assert uma_los_pathloss_db(np.array([d]), H_BS, H_UT, FC)[0] == pytest.approx(expected, abs=2e-4)
+    assert los_db(UMA, d) == pytest.approx(expected, abs=2e-4)
 
 
 def test_uma_breakpoint():
     # 4 (100 - 1)(1.5 - 1) 2e9 / 299792458 = 396e9 / 299792458 = 1320.914 m
     assert uma_breakpoint_m(H_BS, H_UT, FC) == pytest.approx(1320.914, abs=1e-3)
-    d = np.array([1320.0, 1322.0])
-    below, above = uma_los_pathloss_db(d, H_BS, H_UT, FC)
+    below, above = UMA.pathloss_db(np.array([1320.0, 1322.0]))[0]
     assert below == pytest.approx(22 * np.log10(1320.0) + 34.0206, abs=2e-4)
     assert above == pytest.approx(40 * np.log10(1322.0) + 7.8 - 35.9214 + 5.4185 + 0.6021, abs=2e-4)
+    near, far = uma_los_segments(H_BS, H_UT, FC)
+    assert (near.slope, far.slope) == (22.0, 40.0)
 
 
 @pytest.mark.parametrize(("d", "expected"), UMA_NLOS)
 def test_uma_nlos(d, expected):
-    assert uma_nlos_pathloss_db(np.array([d]), H_BS, H_UT, FC)[0] == pytest.approx(expected, abs=2e-4)
+    assert nlos_db(UMA, d) == pytest.approx(expected, abs=2e-4)
+    assert uma_nlos_law(H_BS, H_UT, FC)(np.log10(d)) == pytest.approx(expected, abs=2e-4)
 
 
 @pytest.mark.parametrize(("d", "expected"), UMA_PLOS)
@@ -92,7 +104,7 @@ def test_los_probability_in_unit_interval_and_decreasing(probability):
 
 @pytest.mark.parametrize(("d", "expected"), UMA_AV_NLOS)
 def test_uma_av_nlos(d, expected):
-    assert uma_av_nlos_pathloss_db(np.array([d]), H_BS, FC)[0] == pytest.approx(expected, abs=2e-4)
+    assert nlos_db(UMA_AV, d) == pytest.approx(expected, abs=2e-4)
 
 
 @pytest.mark.parametrize(("d", "expected"), UMA_AV_PLOS)
@@ -101,23 +113,13 @@ def test_uma_av_los_probability_values(d, expected):
 
 
 def test_uma_av_los_and_shadowing():
-    assert uma_av_los_pathloss_db(np.array([100.0]), FC)[0] == pytest.approx(78.0206, abs=2e-4)
+    assert los_db(UMA_AV, 100.0) == pytest.approx(78.0206, abs=2e-4)
     assert uma_av_shadowing_std_los_db(H_BS) == pytest.approx(2.3981902, abs=1e-6)
+    assert UMA_AV.shadowing_std_los_db == pytest.approx(2.3981902, abs=1e-6) and UMA_AV.shadowing_std_nlos_db == 6.0
+    assert UMA.shadowing_std_los_db == 4.0 and UMA.shadowing_std_nlos_db == 6.0
     assert uma_av_los_probability(np.array([3000.0]), 120.0)[0] == 1.0  # above 100 m: always LoS
 
 
 def test_short_distances_are_clamped_to_ten_metres():
-    assert uma_los_pathloss_db(np.array([1.0]), H_BS, H_UT, FC)[0] == pytest.approx(22 + 34.0206, abs=2e-4)
+    assert los_db(UMA, 1.0) == pytest.approx(22 + 34.0206, abs=2e-4)
     assert uma_los_probability(np.array([0.0]))[0] == 1.0
-
-
-def test_model_binds_the_configured_laws():
-    d = np.array([100.0, 1000.0, 2000.0])
-    los, nlos = PathLossModel(make_config()).pathloss_db(d)
-    np.testing.assert_allclose(los, uma_los_pathloss_db(d, H_BS, H_UT, FC), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(nlos, uma_nlos_pathloss_db(d, H_BS, H_UT, FC), rtol=0, atol=1e-12)
-    aerial = PathLossModel(make_config(channel__model="uma_av"))
-    los, nlos = aerial.pathloss_db(d)
-    np.testing.assert_allclose(nlos, uma_av_nlos_pathloss_db(d, H_BS, FC), rtol=0, atol=1e-12)
-    assert aerial.shadowing_std_los_db == pytest.approx(2.3981902, abs=1e-6)
-    assert aerial.shadowing_std_nlos_db == 6.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -59,7 +60,7 @@ def test_same_seed_same_metrics(tmp_path):
 class RecordingAdam(ClippedAdam):
     """ClippedAdam that also records the gradient norm left after clipping."""
 
-    records: list[tuple[float, float]] = []
+    records: ClassVar[list[tuple[float, float]]] = []
 
     def step(self, closure=None):
         result = super().step(closure)
@@ -101,7 +102,8 @@ def test_exploration_noise_follows_its_schedule_during_training(tmp_path):
     np.testing.assert_allclose(rows["exploration_sigma"], [schedule(s) for s in rows["env_steps"]])
     assert rows["exploration_sigma"].is_monotonic_decreasing and rows["exploration_sigma"].iloc[0] < 0.2
     model, _ = load_run_model(run_dir)
-    noises = model.action_noise.noises if isinstance(model.action_noise, VectorizedActionNoise) else [model.action_noise]
+    noise = model.action_noise
+    noises = noise.noises if isinstance(noise, VectorizedActionNoise) else [noise]
     assert all(n.sigma == pytest.approx(schedule(model.num_timesteps)) for n in noises)
 
 
@@ -109,7 +111,8 @@ def test_update_to_data_cadence():
     config = make_train_config("smoke")
     assert td3_cadence(config.td3.__class__(update_to_data=0.25), 8, 256) == (1, 2)
     assert td3_cadence(config.td3.__class__(update_to_data=0.25), 1, 256) == (4, 1)
-    assert td3_cadence(config.td3.__class__(update_to_data=0.3), 1, 256) == (2, 1)  # a divisor of 256
+    with pytest.warns(UserWarning, match="realised as 0.5"):
+        assert td3_cadence(config.td3.__class__(update_to_data=0.3), 1, 256) == (2, 1)  # a divisor of 256
     assert td3_cadence(config.td3.__class__(update_to_data=2.0), 3, 256) == (1, 6)
 
 

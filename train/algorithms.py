@@ -12,6 +12,7 @@ SB3's TD3 lacks two things the paper has:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -119,12 +120,18 @@ def td3_cadence(config: TD3Config, n_envs: int, episode_steps: int) -> tuple[int
     """
     per_step = config.update_to_data * n_envs
     if per_step >= 1.0:
-        return 1, round(per_step)
-    wanted = max(1, round(1.0 / per_step))
-    return max(d for d in range(1, wanted + 1) if episode_steps % d == 0), 1
+        cadence = 1, round(per_step)
+    else:
+        wanted = max(1, round(1.0 / per_step))
+        cadence = max(d for d in range(1, wanted + 1) if episode_steps % d == 0), 1
+    achieved = cadence[1] / (cadence[0] * n_envs)
+    if abs(achieved - config.update_to_data) > 0.1 * config.update_to_data:
+        warnings.warn(f"td3.update_to_data = {config.update_to_data:g} realised as {achieved:g} "
+                      f"({cadence[1]} updates every {cadence[0]} steps of {n_envs} envs)", stacklevel=2)
+    return cadence
 
 
-def build_model(config: TrainConfig, venv: VecEnv, tensorboard_log: str | None = None) -> TD3 | PPO:
+def build_model(config: TrainConfig, venv: VecEnv) -> TD3 | PPO:
     """The configured algorithm on `venv`, seeded with ``run.seed``."""
     run = config.run
     if run.algo == "td3":
@@ -139,8 +146,8 @@ def build_model(config: TrainConfig, venv: VecEnv, tensorboard_log: str | None =
             target_noise_clip=td3.target_noise_clip,
             policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
                            "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm}},
-            exploration=ExplorationSchedule.from_config(td3, config.total_steps),
-            tensorboard_log=tensorboard_log, seed=run.seed, device="cpu", verbose=0,
+            exploration=ExplorationSchedule.from_config(td3, config.total_steps), seed=run.seed, device="cpu",
+            verbose=0,
         )
     ppo = config.ppo
     layers = [ppo.hidden_units] * ppo.hidden_layers
@@ -148,8 +155,7 @@ def build_model(config: TrainConfig, venv: VecEnv, tensorboard_log: str | None =
         "MlpPolicy", venv, learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
         n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
         ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
-        policy_kwargs={"net_arch": {"pi": layers, "vf": layers}},
-        tensorboard_log=tensorboard_log, seed=run.seed, device="cpu", verbose=0,
+        policy_kwargs={"net_arch": {"pi": layers, "vf": layers}}, seed=run.seed, device="cpu", verbose=0,
     )
 
 

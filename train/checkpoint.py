@@ -99,10 +99,14 @@ def save_checkpoint(folder: Path, model: BaseAlgorithm, venv: VecEnv, trainer_st
             os.fsync(handle.fileno())
         checksums[file.name] = sha256(file)
     _fsync_dir(tmp)
+    # Re-saving under an existing name: move the old one aside first, so a crash leaves either.
+    old = folder.with_name(f".{folder.name}.old")
     if folder.exists():
-        shutil.rmtree(folder)
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(folder, old)
     os.replace(tmp, folder)
     _fsync_dir(folder.parent)
+    shutil.rmtree(old, ignore_errors=True)
     return checksums
 
 

@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import datetime
 import math
+import os
 import platform
 import shutil
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +38,7 @@ from stable_baselines3.common.logger import configure as configure_sb3_logger
 from tqdm import tqdm
 
 import uav_marl
+from uav_marl.config import EVAL_SCENARIOS
 from uav_marl.evaluation import run_episodes
 from uav_marl.train.algorithms import algorithm_class, build_model, learn_cadence, td3_cadence
 from uav_marl.train.checkpoint import (
@@ -52,7 +55,7 @@ from uav_marl.train.envs import make_vec_env
 from uav_marl.train.metrics_log import MetricsLog
 from uav_marl.train.policy import TrainedPolicy
 
-EVAL_SCENARIOS = ("eval-a", "eval-b")
+StopRule = Callable[[dict[str, Any], list[dict[str, Any]]], bool]
 
 
 def package_versions() -> dict[str, str]:
@@ -108,7 +111,7 @@ class Trainer:
 
     @classmethod
     def resume(cls, run_dir: str | Path) -> Trainer:
-        """A trainer that continues the run in `run_dir` from its last valid checkpoint."""
+        """A trainer for the run in `run_dir` (call ``train(resume=True)`` to continue it)."""
         run_dir = Path(run_dir)
         trainer = cls(load_train_config(run_dir / "config.yaml"), run_dir)
         trainer.manifest = read_manifest(trainer.manifest_path)
@@ -149,9 +152,20 @@ class Trainer:
 
     # --- the run --------------------------------------------------------------------------------
 
-    def train(self, resume: bool = False) -> Path:
-        """Train to the configured number of episodes; returns the run directory."""
+    def train(self, resume: bool = False, stop: StopRule | None = None) -> Path:
+        """Train to the configured number of episodes; returns the run directory.
+
+        Args:
+            resume: continue from the last valid checkpoint instead of starting afresh.
+            stop: called after every evaluation with the run state and the evaluation rows;
+                returning True ends the run there (it is then finished, like a completed one).
+        """
         cfg, run = self.config, self.config.run
+        if resume:
+            self.manifest = read_manifest(self.manifest_path)
+            if self.manifest.get("finished"):
+                print(f"uav-marl: {self.run_dir} has already finished; nothing to resume", file=sys.stderr)
+                return self.run_dir
         torch.set_num_threads(run.torch_threads)
         venv = make_vec_env(cfg)
         if resume:
@@ -165,7 +179,7 @@ class Trainer:
         n_envs = venv.num_envs
         chunk_steps = learn_cadence(cfg, n_envs)
         episodes_per_chunk = chunk_steps // cfg.env.episode.max_steps * run.num_worlds
-        total_chunks = math.ceil(run.episodes / episodes_per_chunk)
+        total_chunks = state.get("total_chunks") or math.ceil(run.episodes / episodes_per_chunk)
         if run.algo == "td3":
             train_freq, gradient_steps = td3_cadence(cfg.td3, n_envs, cfg.env.episode.max_steps)
             self.manifest["update_cadence"] = {
@@ -179,6 +193,8 @@ class Trainer:
         started = time.perf_counter() - state["wall_seconds"]
         try:
             while state["chunk"] < total_chunks and not self.interrupted:
+                # Each chunk is one SB3 learn() call; SB3's progress fraction restarts with every call,
+                # which is harmless while learning rates and clip ranges are constants, as here.
                 model.learn(chunk_steps * n_envs, reset_num_timesteps=False, callback=recorder, progress_bar=False)
                 state["chunk"] += 1
                 state["episodes"] = recorder.episodes
@@ -193,6 +209,9 @@ class Trainer:
                     log.add("eval", eval_rows)
                     state["next_eval"] += run.eval_every_episodes
                     bar.set_postfix(episode=state["episodes"], eval_r_fair=f"{_mean(eval_rows, 'r_fair'):.1f}")
+                    if stop is not None and stop(state, eval_rows):
+                        total_chunks = state["total_chunks"] = state["chunk"]  # kept in the checkpoint
+                        last = True
                 if state["episodes"] >= state["next_checkpoint"] or last or self.interrupted:
                     state["rows"] = dict(log.counts)
                     self.checkpoint(model, venv, state)
@@ -207,7 +226,11 @@ class Trainer:
                   f"Continue with: uav-marl train --resume {self.run_dir}", file=sys.stderr)
             return self.run_dir
         final = self.run_dir / "final_model.zip"
-        model.save(final)
+        partial = self.run_dir / ".final_model.tmp.zip"
+        model.save(partial)
+        with open(partial, "rb") as handle:
+            os.fsync(handle.fileno())
+        os.replace(partial, final)  # a reader never sees half a model
         self.manifest.update(finished=True, final_model={"file": final.name, "sha256": sha256(final)})
         write_manifest(self.manifest_path, self.manifest)
         return self.run_dir

@@ -19,8 +19,9 @@ from uav_marl.render import colour
 
 
 def gust_window(config: EnvConfig) -> tuple[int, int]:
-    """Steps [t0, t0 + T_g] of the gust."""
-    return config.wind.gust_start, config.wind.gust_start + config.wind.gust_duration
+    """Rows [t0 + 1, t0 + T_g + 1] of `per_step` under the gust (row t holds the wind of the step
+    into t, which is wind-profile index t - 1)."""
+    return config.wind.gust_start + 1, config.wind.gust_start + config.wind.gust_duration + 1
 
 
 def per_step(trajectory: Trajectory, config: EnvConfig) -> pd.DataFrame:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import tempfile
 import time
 import tracemalloc
 from collections.abc import Callable, Iterable
@@ -21,8 +22,8 @@ import numpy as np
 from uav_marl.config import atomic_write_text, make_config
 from uav_marl.core import World
 
-START_MARK = "<!-- bench:start -->"
-END_MARK = "<!-- bench:end -->"
+BLOCKS = ("suite", "time-to-target")
+"""Generated blocks of BENCHMARKS.md, each between its own pair of markers."""
 STAGES = ("mobility", "channel", "fading", "metrics", "aoa", "observation")
 
 
@@ -179,32 +180,280 @@ def vec_envs(batches: Iterable[int] = (1, 16, 256), repeats: int = 5, sampler: s
     return rows
 
 
-def write_benchmarks(path: str | os.PathLike, body: str) -> None:
-    """Replace the generated block of BENCHMARKS.md (between the markers) with `body`."""
+def markers(block: str) -> tuple[str, str]:
+    """The start and end markers of a generated block."""
+    return f"<!-- bench:{block}:start -->", f"<!-- bench:{block}:end -->"
+
+
+def write_benchmarks(path: str | os.PathLike, body: str, block: str = "suite") -> None:
+    """Replace generated `block` of BENCHMARKS.md (between its markers) with `body`, keeping the rest."""
     path = Path(path)
-    text = path.read_text() if path.exists() else f"# Benchmarks\n\n{START_MARK}\n{END_MARK}\n"
-    if START_MARK not in text:
-        text = text.rstrip() + f"\n\n{START_MARK}\n{END_MARK}\n"
-    head, rest = text.split(START_MARK, 1)
-    tail = rest.split(END_MARK, 1)[1] if END_MARK in rest else ""
-    atomic_write_text(path, f"{head}{START_MARK}\n{body.strip()}\n{END_MARK}{tail}")
+    start, end = markers(block)
+    text = path.read_text() if path.exists() else "# Benchmarks\n"
+    if start not in text:
+        text = text.rstrip() + f"\n\n{start}\n{end}\n"
+    head, rest = text.split(start, 1)
+    tail = rest.split(end, 1)[1] if end in rest else "\n"
+    atomic_write_text(path, f"{head}{start}\n{body.strip()}\n{end}{tail}")
 
 
 def run_suite(out: str | os.PathLike = "BENCHMARKS.md", quick: bool = False) -> str:
     """Run every benchmark, print nothing, and write the generated block of `out`; returns it."""
+    import torch
+
+    torch.set_num_threads(1)  # one intra-op thread per process (SPEC section 8), as training uses
     repeats = 3 if quick else 5
     batches = (1, 16) if quick else (1, 16, 256, 1024)
     core = [core_step_cost(b, s, repeats) for b in ((1, 16) if quick else (1, 256, 1024)) for s in ("iid", "trace")]
     memory = [core_memory(16 if quick else 1024, s) for s in ("iid", "trace")]
     sections = [
         f"Machine: {machine_description()}",
-        f"Medians of {repeats} repeats.",
+        f"Medians of {repeats} repeats{' (quick: fewer repeats and sizes)' if quick else ''}.",
         "### Core step cost (per batch step; stages timed on their own)", markdown_table(core),
         "### Core memory", markdown_table(memory),
         "### ParallelEnv against mpe2 simple_spread_v3", markdown_table(parallel_env_vs_mpe(repeats)),
         "### Native batched VecEnv against the SuperSuit path (shared layout)",
         markdown_table(vec_envs(batches, repeats)),
+        "### TD3 gradient updates: our training loop against a plain torch loop",
+        markdown_table([td3_update_rate(updates=50 if quick else 400, repeats=repeats)]),
+        "### Training throughput at the quick preset (environment transitions per second, after warm-up)",
+        markdown_table(training_throughput(episodes=32, combos=(("td3", "centralized"), ("ppo", "centralized")))
+                       if quick else training_throughput(episodes=48)),
     ]
     body = "\n\n".join(sections)
     write_benchmarks(out, body)
+    return body
+
+
+def _plain_td3_updates(obs_dim: int, act_dim: int, hidden: list[int], batch: int, buffer: dict[str, Any],
+                       updates: int, max_grad_norm: float = 1.0, gamma: float = 0.99, tau: float = 0.005,
+                       policy_delay: int = 2, noise: float = 0.2, noise_clip: float = 0.5) -> float:
+    """Seconds for `updates` hand-written TD3 updates with the same networks, batch and clipping."""
+    import torch
+    from torch import nn
+
+    def mlp(inputs: int, outputs: int, squash: bool) -> nn.Sequential:
+        layers, width = [], inputs
+        for units in hidden:
+            layers += [nn.Linear(width, units), nn.ReLU()]
+            width = units
+        layers.append(nn.Linear(width, outputs))
+        if squash:
+            layers.append(nn.Tanh())
+        return nn.Sequential(*layers)
+
+    actor, critics = mlp(obs_dim, act_dim, True), [mlp(obs_dim + act_dim, 1, False) for _ in range(2)]
+    actor_target = mlp(obs_dim, act_dim, True)
+    critic_targets = [mlp(obs_dim + act_dim, 1, False) for _ in range(2)]
+    actor_target.load_state_dict(actor.state_dict())
+    for target, critic in zip(critic_targets, critics, strict=True):
+        target.load_state_dict(critic.state_dict())
+    critic_params = [p for c in critics for p in c.parameters()]
+    actor_opt, critic_opt = torch.optim.Adam(actor.parameters(), 3e-4), torch.optim.Adam(critic_params, 3e-4)
+    data = {k: torch.as_tensor(v) for k, v in buffer.items()}
+    size = len(data["obs"])
+    start = time.perf_counter()
+    for step in range(updates):
+        idx = torch.randint(0, size, (batch,))
+        obs, act, rew, nxt, done = (data[k][idx] for k in ("obs", "act", "rew", "next", "done"))
+        with torch.no_grad():
+            smoothing = (torch.randn_like(act) * noise).clamp(-noise_clip, noise_clip)
+            next_act = (actor_target(nxt) + smoothing).clamp(-1, 1)
+            next_in = torch.cat([nxt, next_act], 1)
+            target_q = rew + gamma * (1 - done) * torch.min(*(t(next_in) for t in critic_targets))
+        current = torch.cat([obs, act], 1)
+        critic_loss = sum(nn.functional.mse_loss(c(current), target_q) for c in critics)
+        critic_opt.zero_grad()
+        critic_loss.backward()
+        nn.utils.clip_grad_norm_(critic_params, max_grad_norm)
+        critic_opt.step()
+        if step % policy_delay == 0:
+            actor_loss = -critics[0](torch.cat([obs, actor(obs)], 1)).mean()
+            actor_opt.zero_grad()
+            actor_loss.backward()
+            nn.utils.clip_grad_norm_(actor.parameters(), max_grad_norm)
+            actor_opt.step()
+            with torch.no_grad():
+                for net, target in ((actor, actor_target), *zip(critics, critic_targets, strict=True)):
+                    params, targets = list(net.parameters()), list(target.parameters())
+                    torch._foreach_mul_(targets, 1 - tau)
+                    torch._foreach_add_(targets, params, alpha=tau)
+    return time.perf_counter() - start
+
+
+def td3_update_rate(updates: int = 400, repeats: int = 5) -> dict[str, Any]:
+    """Gradient updates/s of our TD3 (SB3 + ClippedAdam) against a plain torch loop, same run.
+
+    Both use the paper's 3 x 256 networks, batch 256, clipping at 1.0 and one intra-op thread,
+    on a replay buffer filled with transitions of the centralized env.
+    """
+    import torch
+
+    from uav_marl.train.algorithms import build_model
+    from uav_marl.train.config import make_train_config
+    from uav_marl.train.envs import make_vec_env
+
+    torch.set_num_threads(1)
+    config = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=4096, td3__buffer_size=20_000)
+    venv = make_vec_env(config)
+    model = build_model(config, venv)
+    model.learn(4096 + 8, progress_bar=False)
+    buffer = model.replay_buffer
+    n = buffer.pos
+    data = {"obs": buffer.observations[:n, 0], "act": buffer.actions[:n, 0], "rew": buffer.rewards[:n, :1],
+            "next": buffer.next_observations[:n, 0], "done": buffer.dones[:n, :1]}
+    ours, plain = [], []
+    hidden = [config.td3.hidden_units] * config.td3.hidden_layers
+    for _ in range(repeats):
+        start = time.perf_counter()
+        model.train(gradient_steps=updates, batch_size=config.td3.batch_size)
+        ours.append(time.perf_counter() - start)
+        plain.append(_plain_td3_updates(data["obs"].shape[1], data["act"].shape[1], hidden, config.td3.batch_size,
+                                        data, updates, config.td3.max_grad_norm))
+    ours_rate, plain_rate = updates / statistics.median(ours), updates / statistics.median(plain)
+    return {"networks": f"3 x {config.td3.hidden_units}", "batch": config.td3.batch_size,
+            "our updates/s": ours_rate, "plain torch updates/s": plain_rate, "ratio": ours_rate / plain_rate}
+
+
+def training_throughput(episodes: int = 48, combos: Iterable[tuple[str, str]] = (
+        ("td3", "centralized"), ("td3", "shared"), ("ppo", "centralized"), ("ppo", "shared"))) -> list[dict[str, Any]]:
+    """Transitions/s of short quick-preset runs (no evaluation), measured after the warm-up."""
+    import pandas as pd
+
+    from uav_marl.train.config import make_train_config
+    from uav_marl.train.runner import train
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for algo, mode in combos:
+            config = make_train_config("quick", run__algo=algo, run__mode=mode, run__episodes=episodes,
+                                       run__eval_every_episodes=10**8, run__checkpoint_every_episodes=10**8,
+                                       run__progress=False, td3__warmup_steps=2048)
+            run_dir = train(config, Path(tmp) / f"{algo}-{mode}")
+            # One row per chunk end; the rate runs from the first chunk end after the warm-up.
+            frame = pd.read_csv(run_dir / "metrics" / "train.csv").drop_duplicates("env_steps", keep="last")
+            learning = frame[frame["env_steps"] > config.td3.warmup_steps]
+            if len(learning) < 2:
+                raise ValueError(f"training_throughput: {episodes} episodes leave fewer than two chunks after "
+                                 "the warm-up; use more episodes")
+            first, last = learning.iloc[0], learning.iloc[-1]
+            rate = (last["env_steps"] - first["env_steps"]) / max(last["wall_seconds"] - first["wall_seconds"], 1e-9)
+            rows.append({"algo": algo, "mode": mode, "worlds": config.run.num_worlds,
+                         "envs": config.run.num_worlds * config.agents_per_world, "transitions/s": rate,
+                         "episodes/min": 60 * rate / config.env.episode.max_steps / config.agents_per_world})
+    return rows
+
+
+def hover_reference(config: Any, episodes: int) -> dict[str, float]:
+    """hover_oracle's mean R_fair on eval-a and eval-b, on the trainer's evaluation episodes."""
+    from uav_marl.config import EVAL_SCENARIOS
+    from uav_marl.controllers import make_controller
+    from uav_marl.evaluation import run_episodes
+
+    oracle = make_controller("hover_oracle", config)
+    return {s: float(np.mean([r["r_fair"] for r in run_episodes(oracle, config, s, episodes)[0]]))
+            for s in EVAL_SCENARIOS}
+
+
+def _scenario_means(rows: Any) -> dict[str, float]:
+    """Mean R_fair per scenario of one evaluation point's rows (dicts or a DataFrame)."""
+    import pandas as pd
+
+    return pd.DataFrame(rows).groupby("scenario")["r_fair"].mean().to_dict()
+
+
+def time_to_target(config: Any, run_dir: str | os.PathLike, label: str, fraction: float = 0.95,
+                   limit_minutes: float = 20.0) -> dict[str, Any]:
+    """Wall-clock and environment steps until the evaluation R_fair first reaches `fraction` of
+    hover_oracle's on both eval-a and eval-b. Training stops there or at the time limit; a run
+    directory that already finished is read, not trained again."""
+    import pandas as pd
+
+    from uav_marl.train.checkpoint import read_manifest
+    from uav_marl.train.runner import Trainer
+
+    reference = hover_reference(config.env, config.run.eval_episodes)
+    target = {s: fraction * value for s, value in reference.items()}
+
+    def reached(means: dict[str, float]) -> bool:
+        return all(means.get(s, -np.inf) >= t for s, t in target.items())
+
+    run_dir = Path(run_dir)
+    manifest = run_dir / "manifest.json"
+    if not (manifest.exists() and read_manifest(manifest).get("finished")):
+        Trainer(config, run_dir).train(
+            stop=lambda state, rows: reached(_scenario_means(rows)) or state["wall_seconds"] > 60 * limit_minutes)
+    evaluations = pd.read_csv(run_dir / "metrics" / "eval.csv")
+    points = [(episode, group) for episode, group in evaluations.groupby("episode", sort=True)]
+    hit = next(((e, g) for e, g in points if reached(_scenario_means(g))), None)
+    episode, group = hit if hit is not None else points[-1]
+    means = _scenario_means(group)
+    td3 = config.td3
+    settings = (f"{config.run.num_worlds} worlds, " + (f"{td3.hidden_layers}x{td3.hidden_units}, UTD "
+                f"{td3.update_to_data:g}, batch {td3.batch_size}" if config.run.algo == "td3" else
+                f"{config.ppo.hidden_layers}x{config.ppo.hidden_units}, n_steps {config.ppo.n_steps}, "
+                f"batch {config.ppo.batch_size}") + f", actions {config.env.uavs.action_mapping}")
+    return {"run": label, "settings": settings,
+            "target R_fair (a / b)": f"{target['eval-a']:.1f} / {target['eval-b']:.1f}",
+            "reached": "yes" if hit is not None else f"no (limit {limit_minutes:g} min)",
+            "wall-clock (min)": float(group["wall_seconds"].iloc[0]) / 60, "env steps": int(group["env_steps"].iloc[0]),
+            "episodes": int(episode), "eval R_fair (a / b)": f"{means['eval-a']:.1f} / {means['eval-b']:.1f}",
+            "best so far (a / b)": "{:.1f} / {:.1f}".format(
+                *(max(_scenario_means(g)[s] for _, g in points if _scenario_means(g)) for s in ("eval-a", "eval-b")))}
+
+
+TIME_TO_TARGET_RUNS: dict[str, dict[str, Any]] = {
+    "TD3 centralized (quick preset)": {"run__algo": "td3"},
+    "TD3 centralized, 2x256, UTD 0.5": {"run__algo": "td3", "td3__hidden_layers": 2, "td3__update_to_data": 0.5,
+                                        "td3__exploration_end": 0.02},
+    "TD3 centralized, 2x128, UTD 0.25": {"run__algo": "td3", "td3__hidden_layers": 2, "td3__hidden_units": 128},
+    "TD3 shared, 2x256, UTD 0.125": {"run__algo": "td3", "run__mode": "shared", "td3__hidden_layers": 2,
+                                     "td3__update_to_data": 0.125},
+    "PPO centralized (quick preset)": {"run__algo": "ppo"},
+}
+"""The settings measured for time-to-target: the quick preset and the best variants found."""
+
+
+def _time_to_target_worker(label: str, overrides: dict[str, Any], run_dir: str, limit_minutes: float,
+                           preset: str) -> dict:
+    from uav_marl.train.config import make_train_config
+
+    config = make_train_config(preset, **{"run__episodes": 20_000, "run__eval_every_episodes": 40,
+                                          "run__progress": False, "run__checkpoint_every_episodes": 400,
+                                          **overrides})
+    return time_to_target(config, run_dir, label, limit_minutes=limit_minutes)
+
+
+def _slug(label: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in label.lower()).strip("-")
+
+
+def run_time_to_target(out: str | os.PathLike = "BENCHMARKS.md", workdir: str | os.PathLike = "runs/time-to-target",
+                       runs: dict[str, dict[str, Any]] | None = None, limit_minutes: float = 20.0,
+                       workers: int = 2, preset: str = "quick") -> str:
+    """Measure time-to-target for each setting (two at a time, one core each); write the block.
+
+    Runs live in `workdir` under a folder named after their label; finished ones are read
+    back instead of trained again, so an interrupted benchmark can be completed.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import torch
+
+    torch.set_num_threads(1)  # as in the workers, so the machine line below says what ran
+    runs = TIME_TO_TARGET_RUNS if runs is None else runs
+    workdir = Path(workdir)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_time_to_target_worker, label, overrides, str(workdir / _slug(label)), limit_minutes,
+                               preset) for label, overrides in runs.items()]
+        rows = [f.result() for f in futures]
+    body = "\n\n".join([
+        f"Machine: {machine_description()}",
+        f"{workers} runs at a time, one core and one torch thread each; evaluation every 40 episodes on eval-a "
+        "and eval-b (2 episodes each, the fixed evaluation seed); target: 95% of hover_oracle's R_fair on both. "
+        f"Paper: TD3 reaches about 22 after about 1e4 episodes (2.56M steps).",
+        markdown_table(rows),
+    ])
+    write_benchmarks(out, body, block="time-to-target")
     return body

@@ -65,13 +65,20 @@ class BenchCommand:
     """Markdown file whose generated block is replaced."""
     quick: bool = False
     """Fewer repeats and sizes (for a smoke check; the numbers are noisier)."""
+    time_to_target: bool = False
+    """Instead, measure time-to-target of TD3 (centralized, shared) and PPO: long (up to ~40 min)."""
+    limit_minutes: float = 20.0
+    """Time limit of each time-to-target run."""
 
 
 def _bench(argv: Sequence[str]) -> int:
-    from uav_marl.bench import run_suite
+    from uav_marl.bench import run_suite, run_time_to_target
 
     command = tyro.cli(BenchCommand, args=argv, prog="uav-marl bench")
-    print(run_suite(command.out, quick=command.quick))
+    if command.time_to_target:
+        print(run_time_to_target(command.out, limit_minutes=command.limit_minutes))
+    else:
+        print(run_suite(command.out, quick=command.quick))
     return 0
 
 

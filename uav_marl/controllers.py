@@ -2,12 +2,14 @@
 
 - `static`: commands no move, so the UAVs drift with the wind (no compensation at all);
 - `hover_oracle`: knows its hotspot's centre and the wind, flies to the centre and cancels the
-  wind every step (the paper's "static UAV-BSs above hotspots" reference);
+  wind every step (the paper's "static UAV-BSs above hotspots" reference; exact under both wind
+  couplings);
 - `aoa_follow`: GPS-free feedback on the UAV's own observation only: it flies along the AoA
   circular mean, with a step length from the AoA spread, and so corrects wind drift afterwards;
 - `position_oracle`: each step, the positions that maximise R_fair for the true next UE
   positions under the expected channel, by projected gradient ascent from the hover positions
-  within what r_max and the wind allow: the upper bound a policy can approach.
+  within what r_max and the wind allow: the upper bound a policy can approach (kinematic
+  coupling only).
 
 Oracles read the world (hotspot tracks and the episode's wind) through `reset`.
 """
@@ -18,10 +20,19 @@ import dataclasses
 
 import numpy as np
 
-from uav_marl.config import EnvConfig
+from uav_marl.config import ConfigError, EnvConfig
 from uav_marl.core import World, WorldStep
+from uav_marl.core.aoa import aoa_statistics
 from uav_marl.core.channel import Channel
-from uav_marl.core.geometry import area_bounds, clip, move_to_action, norm2d
+from uav_marl.core.geometry import (
+    area_bounds,
+    cap_length,
+    clip,
+    link_distances,
+    move_to_action,
+    norm2d,
+    sample_disc,
+)
 from uav_marl.core.radio import effective_sinr, fair_rate, link_weights, ue_rates_mbps
 
 
@@ -37,13 +48,15 @@ class StaticController:
         pass
 
     def act(self, step: WorldStep) -> np.ndarray:
-        actions = np.zeros(step.uav_position.shape)
-        actions[..., 1] = -1.0  # distance 0
-        return actions
+        uavs = self.config.uavs
+        return move_to_action(np.zeros(step.uav_position.shape), uavs.r_max, uavs.action_mapping)
 
 
 class HoverOracle:
-    """Flies to its hotspot's next centre and cancels the coming step's wind (kinematic model)."""
+    """Flies to its hotspot's next centre and cancels the coming step's wind.
+
+    Under the drag coupling it inverts the exact one-step response of the UAV's velocity.
+    """
 
     name = "hover_oracle"
 
@@ -56,9 +69,18 @@ class HoverOracle:
 
     def target_moves(self, step: WorldStep) -> np.ndarray:
         """Moves (B, D, 2) that would put each UAV on its hotspot's centre after the step."""
-        world = self.world
+        world, dt = self.world, self.config.world.dt
         centre_next = world.batched_tracks[min(step.t + 1, world.max_steps)]
-        return centre_next - step.uav_position - world.wind[step.t][:, None, :] * self.config.world.dt
+        wind = world.wind[step.t][:, None, :]
+        wanted = centre_next - step.uav_position
+        uavs = self.config.uavs
+        if uavs.wind_coupling == "kinematic":
+            return wanted - wind * dt
+        # Drag: displacement = v* dt + (v - v*) tau (1 - e^(-dt / tau)) with v* = move / dt + wind.
+        tau = uavs.mass / uavs.drag_coefficient
+        lag = tau * (1.0 - np.exp(-dt / tau))
+        target_velocity = (wanted - world.kinematics.velocity * lag) / (dt - lag)
+        return (target_velocity - wind) * dt
 
     def act(self, step: WorldStep) -> np.ndarray:
         return move_to_action(self.target_moves(step), self.config.uavs.r_max, self.config.uavs.action_mapping)
@@ -76,21 +98,23 @@ class AoAFollow:
 
     name = "aoa_follow"
 
-    def __init__(self, config: EnvConfig, samples: int = 4000) -> None:
+    def __init__(self, config: EnvConfig, layouts: int = 200) -> None:
         self.config = config
         obs = config.observation
         self.direction_slice = slice(2 * obs.history + 1, 2 * obs.history + 3)
         self.spread_index = 2 * obs.history + 3
+        # The expected spread at each distance, over random hotspots of the configured size and
+        # noise, measured with the simulator's own AoA code. A fixed generator: this is a
+        # quadrature, not an episode draw.
         radius = config.hotspots.radius
-        rng = np.random.default_rng(0)  # a fixed quadrature of the disc, not an episode draw
-        r = radius * np.sqrt(rng.random(samples))
-        theta = 2 * np.pi * rng.random(samples)
-        points = np.stack((r * np.cos(theta), r * np.sin(theta)), -1)
-        self.distances = np.concatenate(([0.0], np.geomspace(radius / 100, 40 * radius, 400)))
-        rel = points[None] - np.stack((-self.distances, np.zeros_like(self.distances)), -1)[:, None]
-        unit = rel / np.maximum(norm2d(rel), 1e-12)[..., None]
-        resultant = norm2d(unit.mean(axis=1))
-        self.spreads = np.maximum.accumulate((1.0 - resultant)[::-1])[::-1]  # non-increasing in distance
+        rng = np.random.default_rng(0)
+        self.distances = np.concatenate(([0.0], np.geomspace(radius / 100, 40 * radius, 200)))
+        ues = sample_disc(rng, (layouts, 1, config.hotspots.ues_per_hotspot), radius)
+        uavs = np.stack((-self.distances, np.zeros_like(self.distances)), -1)
+        spreads = [aoa_statistics(np.broadcast_to(uav, (layouts, 1, 2)), ues, np.radians(obs.aoa_noise_deg), rng)[1]
+                   for uav in uavs]
+        mean_spread = np.array([s.mean() for s in spreads])
+        self.spreads = np.maximum.accumulate(mean_spread[::-1])[::-1]  # non-increasing in distance
 
     def reset(self, world: World) -> None:
         pass
@@ -118,6 +142,9 @@ class PositionOracle:
     name = "position_oracle"
 
     def __init__(self, config: EnvConfig, iterations: int = 12, step_m: float = 8.0, probe_m: float = 1.0) -> None:
+        if config.uavs.wind_coupling != "kinematic":
+            raise ConfigError("position_oracle: models the kinematic wind coupling only; got uavs.wind_coupling "
+                              f"= {config.uavs.wind_coupling!r}")
         self.config = config
         self.iterations, self.step_m, self.probe_m = iterations, step_m, probe_m
         channel = dataclasses.replace(config.channel, los="expected", shadowing=False, fading=False)
@@ -142,19 +169,13 @@ class PositionOracle:
     def expected_fair_rate(self, positions: np.ndarray, ues: np.ndarray) -> np.ndarray:
         """Expected R_fair (B,) of UAV positions (B, D, 2) for UE positions (B, D, N, 2)."""
         channel = self._channel(positions.shape[0])
-        dx = ues[..., 0, None] - positions[:, None, None, :, 0]
-        dy = ues[..., 1, None] - positions[:, None, None, :, 1]
-        squared = dx * dx + dy * dy
-        rx = channel.link_power(np.sqrt(squared), np.sqrt(squared + self.height_gap ** 2))
+        rx = channel.link_power(*link_distances(positions, ues, self.height_gap))
         sinr = effective_sinr(rx, None, channel.noise_mw, self.weights)
         return fair_rate(ue_rates_mbps(sinr, self.config.channel.bandwidth_mhz), self.config.metrics.rate_floor_mbps)
 
     def _project(self, positions: np.ndarray, drifted: np.ndarray) -> np.ndarray:
-        offset = positions - drifted
-        length = norm2d(offset)[..., None]
-        r_max = self.config.uavs.r_max
-        inside = drifted + offset * np.minimum(1.0, r_max / np.maximum(length, 1e-12))
-        return clip(inside, self.low, self.high)
+        """Positions moved into the reachable disc around `drifted`, and into the area."""
+        return clip(drifted + cap_length(positions - drifted, self.config.uavs.r_max), self.low, self.high)
 
     def act(self, step: WorldStep) -> np.ndarray:
         world, dt = self.world, self.config.world.dt
@@ -162,7 +183,7 @@ class PositionOracle:
         drifted = step.uav_position + wind
         t_next = min(step.t + 1, world.max_steps)
         ues = world.batched_tracks[t_next][:, :, None, :] + world.offsets
-        positions = self._project(step.uav_position + self.hover.target_moves(step), drifted)
+        positions = self._project(drifted + self.hover.target_moves(step), drifted)  # the hover positions
         best = self.expected_fair_rate(positions, ues)
         batch, n_uavs, _ = positions.shape
         step_m = self.step_m
@@ -191,5 +212,5 @@ CONTROLLERS = {cls.name: cls for cls in (StaticController, HoverOracle, AoAFollo
 def make_controller(name: str, config: EnvConfig):
     """The controller called `name` for `config`."""
     if name not in CONTROLLERS:
-        raise ValueError(f"controller: got {name!r}; allowed: {', '.join(CONTROLLERS)}")
+        raise ConfigError(f"controller: got {name!r}; allowed: {', '.join(CONTROLLERS)}")
     return CONTROLLERS[name](config)

@@ -81,6 +81,8 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         self.observation_spaces = {a: observation_space for a in self.possible_agents}
         self.action_spaces = {a: action_space for a in self.possible_agents}
         self.last_step: WorldStep | None = None
+        self.terminal_infos: dict[str, dict[str, Any]] | None = None
+        """The infos of the last finished episode's final step, kept across the next reset."""
         self.episode_metrics = EpisodeMetrics(self.config.metrics)
         self._renderer = None
 
@@ -144,6 +146,7 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         truncations = dict.fromkeys(agents, step.truncated)
         if step.truncated:
             self.agents = []
+            self.terminal_infos = infos
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
@@ -191,6 +194,13 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def joint_spaces(observation_space: gymnasium.spaces.Box, n_agents: int) -> tuple[gymnasium.spaces.Box, ...]:
+    """Observation and action spaces of one agent that controls `n_agents` UAVs (agent order)."""
+    observation = gymnasium.spaces.Box(np.tile(observation_space.low, n_agents),
+                                       np.tile(observation_space.high, n_agents), dtype=np.float32)
+    return observation, gymnasium.spaces.Box(-1.0, 1.0, shape=(2 * n_agents,), dtype=np.float32)
 
 
 def parallel_env(config: EnvConfig | Mapping[str, Any] | str | None = None, render_mode: str | None = None,

@@ -18,7 +18,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from uav_marl.config import ConfigError, EnvConfig, atomic_write_text, config_to_dict, make_config, scenario_config
+from uav_marl.config import (
+    EVAL_SCENARIOS,
+    ConfigError,
+    EnvConfig,
+    atomic_write_text,
+    config_to_dict,
+    make_config,
+    scenario_config,
+)
 from uav_marl.core import World
 from uav_marl.core.episode import DETAILED_METRICS, EpisodeMetrics
 from uav_marl.policy import Policy
@@ -141,7 +149,9 @@ def summarize(episodes: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS,
 
 
 def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
-               speeds: Sequence[float] = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0), scenarios: Sequence[str] = ("eval-a", "eval-b"), episodes: int = 3, seed: int = EVAL_SEED) -> pd.DataFrame:
+               speeds: Sequence[float] = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0),
+               scenarios: Sequence[str] = ("eval-a", "eval-b"), episodes: int = 3,
+               seed: int = EVAL_SEED) -> pd.DataFrame:
     """R_fair (and the other metrics) against the mean wind speed, all wind components on."""
     rows = []
     for speed in speeds:
@@ -185,14 +195,12 @@ def save_evaluation(out: str | os.PathLike, episodes: pd.DataFrame, summary: pd.
 
 
 def check_compatible(configs: Sequence[EnvConfig]) -> None:
-    """Raise unless policies trained on `configs` observe and act in the same way."""
+    """Raise unless policies trained on `configs` observe and act in the same way (same
+    observation layout, hotspots, and UAVs, whose section holds the action mapping and r_max)."""
     for other in configs[1:]:
-        for field in ("observation", "hotspots"):
+        for field in ("observation", "hotspots", "uavs"):
             if getattr(other, field) != getattr(configs[0], field):
                 raise ConfigError(f"the runs disagree on env.{field}; evaluate them separately")
-
-
-TRAJECTORY_SCENARIOS = ("eval-a", "eval-b")
 
 
 def save_trajectories(path: str | os.PathLike, trajectories: Mapping[str, Mapping[str, Trajectory]]) -> None:
@@ -227,20 +235,20 @@ def run_evaluation(policies: Mapping[str, Policy], config: EnvConfig, algorithms
     seed = EVAL_SEED if seed is None else seed
     units = len(policies) * (1 + bool(sweep_speeds))
     with tqdm(total=units, desc="evaluate", unit="policy", disable=not progress) as bar:
-        frames, sweeps, trajectories = [], [], {s: {} for s in TRAJECTORY_SCENARIOS}
+        frames, sweeps, trajectories = [], [], {s: {} for s in EVAL_SCENARIOS}
         for name, policy in policies.items():
             frames.append(evaluate({name: policy}, config, scenarios, winds, episodes, seed))
-            for scenario in TRAJECTORY_SCENARIOS:
+            for scenario in EVAL_SCENARIOS:
                 _, recorded = run_episodes(policy, config, scenario, 1, seed, record=True)
                 trajectories[scenario][name] = recorded[0]
             bar.update()
             if sweep_speeds:
-                sweeps.append(wind_sweep({name: policy}, config, sweep_speeds, TRAJECTORY_SCENARIOS,
+                sweeps.append(wind_sweep({name: policy}, config, sweep_speeds, EVAL_SCENARIOS,
                                          sweep_episodes, seed))
                 bar.update()
     episodes_frame = pd.concat(frames, ignore_index=True)
     summary = summarize(episodes_frame)
-    overall = summarize(episodes_frame[episodes_frame["scenario"].isin(TRAJECTORY_SCENARIOS)],
+    overall = summarize(episodes_frame[episodes_frame["scenario"].isin(EVAL_SCENARIOS)],
                         by=("policy", "wind"))
     sweep = pd.concat(sweeps, ignore_index=True) if sweeps else None
     out = save_evaluation(out, episodes_frame, summary, sweep, {

@@ -180,7 +180,8 @@ def comparison_table(summary: pd.DataFrame, algorithms: Mapping[str, str], metri
 
 def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, Sequence[Mapping[str, pd.DataFrame]]],
                  summary: pd.DataFrame, algorithms: Mapping[str, str],
-                 trajectories: Mapping[str, Mapping[str, Trajectory]], sweep: pd.DataFrame | None, notes: Sequence[str] = ()) -> Path:
+                 trajectories: Mapping[str, Mapping[str, Trajectory]], sweep: pd.DataFrame | None,
+                 notes: Sequence[str] = ()) -> Path:
     """Write every figure and ``report.md`` into `out`; returns the report's path."""
     out = Path(out)
     figures = {"fig1_wind_profiles.png": wind_figure(config)}
@@ -241,7 +242,8 @@ def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.P
         env = run_config.env
         notes.append(f"Run `{run.name}`: {run_config.run.algo.upper()} {run_config.run.mode}, "
                      f"{run_config.run.episodes} episodes of {env.episode.max_steps} steps, "
-                     f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}, action mapping '{env.uavs.action_mapping}', reward "
+                     f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}, "
+                     f"action mapping '{env.uavs.action_mapping}', reward "
                      f"'{env.reward.kind}' (c_s = {env.reward.slope:g}, c_m = {env.reward.midpoint:g}).")
     notes.append("Paper values (Fig. 2 c, d) come from 46k episodes of training; compare budgets before numbers.")
     return build_report(out, config, curves, summary, info["algorithms"], trajectories, sweep, notes)

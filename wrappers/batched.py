@@ -9,9 +9,12 @@ Two layouts over the same `World`:
 
 All worlds run in lockstep and end together at the time limit, when the VecEnv auto-resets
 them, puts ``terminal_observation`` and ``TimeLimit.truncated`` in every info, and adds
-``episode_metrics`` (episode means of reward, R_fair, sum throughput). With B = 1 the
-observations and rewards are those of the ParallelEnv / centralized env for the same seed.
-The batch is seeded from the first of SB3's per-environment seeds.
+``episode_metrics`` (episode means of reward, R_fair, sum throughput) and ``physics`` (the
+final step's raw physics of the environment's world). Per-step physics in every info costs a
+dict per environment per step, so it is opt-in (``info_physics=True``); ``physics(i)`` reads
+it on demand. With B = 1 the observations and rewards are those of the ParallelEnv /
+centralized env for the same seed. The batch is seeded from the first of SB3's per-environment
+seeds.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from uav_marl.config import EnvConfig, make_config
 from uav_marl.core import World, WorldStep
 from uav_marl.core.episode import EpisodeMetrics
+from uav_marl.env import joint_spaces
 
 Layout = Literal["centralized", "shared"]
 
@@ -34,24 +38,23 @@ class BatchedVecEnv(VecEnv):
     """SB3 VecEnv over `World(batch_size=num_worlds)` (see the module docstring)."""
 
     def __init__(self, config: EnvConfig | Mapping[str, Any] | str | None = None, num_worlds: int = 1,
-                 layout: Layout = "centralized", **overrides: Any) -> None:
+                 layout: Layout = "centralized", info_physics: bool = False, **overrides: Any) -> None:
         if layout not in ("centralized", "shared"):
             raise ValueError(f"layout: got {layout!r}; allowed: 'centralized', 'shared'")
         self.config = make_config(config, **overrides)
         self.world = World(self.config, batch_size=num_worlds)
         self.layout = layout
+        self.info_physics = info_physics
         self.num_worlds = num_worlds
         self.n_uavs = self.config.n_uavs
         self.render_mode = None
-        low, high = self.world.encoder.low, self.world.encoder.high
+        per_agent = gymnasium.spaces.Box(self.world.encoder.low, self.world.encoder.high, dtype=np.float32)
         if layout == "centralized":
             num_envs = num_worlds
-            observation_space = gymnasium.spaces.Box(np.tile(low, self.n_uavs), np.tile(high, self.n_uavs),
-                                                     dtype=np.float32)
-            action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2 * self.n_uavs,), dtype=np.float32)
+            observation_space, action_space = joint_spaces(per_agent, self.n_uavs)
         else:
             num_envs = num_worlds * self.n_uavs
-            observation_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
+            observation_space = per_agent
             action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.episode_metrics = EpisodeMetrics(self.config.metrics)
         self.last_step: WorldStep | None = None
@@ -96,7 +99,9 @@ class BatchedVecEnv(VecEnv):
         self.last_step = step
         self.episode_metrics.add(step)
         observations, rewards = self._observations(step), self._rewards(step)
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        physics = [step.physics(w) for w in range(self.num_worlds)] if self.info_physics or step.truncated else None
+        infos: list[dict[str, Any]] = [{} if physics is None else {"physics": physics[self.world_of(i)]}
+                                       for i in range(self.num_envs)]
         if step.truncated:
             means = self.episode_metrics.means()
             for i, info in enumerate(infos):
@@ -105,10 +110,12 @@ class BatchedVecEnv(VecEnv):
                 info["TimeLimit.truncated"] = True
                 info["episode_metrics"] = {k: float(v[w]) for k, v in means.items()}
             observations = self._reset_world(None, {})
+            self.reset_infos = [{} for _ in range(self.num_envs)]
         return observations, rewards, np.full(self.num_envs, step.truncated), infos
 
     def physics(self, index: int) -> dict[str, Any]:
-        """Raw physics of the world that environment `index` belongs to, at the last step."""
+        """Raw physics of the world of environment `index` now (after an auto-reset: the new
+        episode's first state; the final step's physics is in that step's infos)."""
         return self.last_step.physics(self.world_of(index))
 
     def get_sim_state(self) -> dict[str, Any]:
@@ -129,10 +136,12 @@ class BatchedVecEnv(VecEnv):
         return [getattr(self, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
+        setattr(self, attr_name, value)  # every index shares this one object
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        """Calls the method once (every index shares this object) and gives each index the result."""
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from uav_marl.config import EnvConfig
-from uav_marl.env import UAVParallelEnv
+from uav_marl.env import UAVParallelEnv, joint_spaces
 
 
 class CentralizedEnv(gymnasium.Env, EzPickle):
@@ -40,11 +40,8 @@ class CentralizedEnv(gymnasium.Env, EzPickle):
         self.config = self.parallel.config
         self.render_mode = render_mode
         self.agents = self.parallel.possible_agents
-        per_agent = self.parallel.observation_space(self.agents[0])
-        n = len(self.agents)
-        self.observation_space = gymnasium.spaces.Box(np.tile(per_agent.low, n), np.tile(per_agent.high, n),
-                                                      dtype=np.float32)
-        self.action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2 * n,), dtype=np.float32)
+        self.observation_space, self.action_space = joint_spaces(self.parallel.observation_space(self.agents[0]),
+                                                                 len(self.agents))
 
     def _flatten(self, observations: Mapping[str, np.ndarray]) -> np.ndarray:
         return np.concatenate([observations[a] for a in self.agents])

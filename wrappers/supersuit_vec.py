@@ -11,6 +11,9 @@ adapter restores:
   vectorizing would be lost.
 - ``TimeLimit.truncated``: SuperSuit merges truncation into done, so SB3 would treat the
   256-step time limit as a terminal state and never bootstrap there.
+
+SuperSuit also merges the next episode's reset info over the final step's info; the adapter
+puts the final step's physics back (the reset info goes to ``reset_infos``, as in SB3).
 """
 
 from __future__ import annotations
@@ -52,7 +55,11 @@ class SuperSuitVecEnv(VecEnv):
         terminations, truncations = terminations.astype(bool), truncations.astype(bool)
         dones = terminations | truncations
         for i in np.flatnonzero(dones):
-            infos[i]["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
+            env = self._target(i)
+            agent = env.possible_agents[i % self.agents_per_env]
+            self.reset_infos[i] = {k: v for k, v in infos[i].items() if k != "terminal_observation"}
+            infos[i] = {**env.terminal_infos[agent], "terminal_observation": infos[i]["terminal_observation"],
+                        "TimeLimit.truncated": bool(truncations[i] and not terminations[i])}
         return observations, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
@@ -66,8 +73,14 @@ class SuperSuitVecEnv(VecEnv):
             setattr(self._target(i), attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        targets = [self._target(i) for i in self._get_indices(indices)]
-        return [getattr(target, method_name)(*method_args, **method_kwargs) for target in targets]
+        """Calls the method once per ParallelEnv copy involved; each index gets its copy's result."""
+        indices = list(self._get_indices(indices))
+        results = {}
+        for i in indices:
+            copy = i // self.agents_per_env
+            if copy not in results:
+                results[copy] = getattr(self.parallel_envs[copy], method_name)(*method_args, **method_kwargs)
+        return [results[i // self.agents_per_env] for i in indices]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

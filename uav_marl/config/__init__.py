@@ -3,6 +3,7 @@
 from uav_marl.config.fields import ConfigError
 from uav_marl.config.io import (
     ENV_PRESETS,
+    EVAL_SCENARIOS,
     SCENARIOS,
     WIND_PRESETS,
     atomic_write_text,
@@ -32,7 +33,7 @@ from uav_marl.config.sections import (
 )
 
 __all__ = [
-    "ENV_PRESETS", "SCENARIOS", "SECTIONS", "WIND_PRESETS", "ChannelConfig", "ConfigError",
+    "ENV_PRESETS", "EVAL_SCENARIOS", "SCENARIOS", "SECTIONS", "WIND_PRESETS", "ChannelConfig", "ConfigError",
     "EnvConfig", "EpisodeConfig", "HotspotConfig", "MetricsConfig", "ObservationConfig",
     "RewardConfig", "UAVConfig", "WindConfig", "WorldConfig", "atomic_write_text",
     "config_from_dict", "config_to_dict", "hotspot_layout", "load_config", "make_config",

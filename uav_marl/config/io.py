@@ -227,6 +227,8 @@ def make_config(config: EnvConfig | Mapping[str, Any] | str | os.PathLike | None
 
 SCENARIOS = ("random", "eval-a", "eval-b")
 """Start layouts: training starts uniform in the area, and the paper's two evaluation layouts."""
+EVAL_SCENARIOS = ("eval-a", "eval-b")
+"""The paper's evaluation layouts (fixed starts and wind direction)."""
 
 
 def scenario_config(config: EnvConfig, scenario: str) -> EnvConfig:

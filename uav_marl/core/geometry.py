@@ -18,6 +18,24 @@ def norm2d(vectors: np.ndarray) -> np.ndarray:
     return np.sqrt(x * x + y * y)
 
 
+def cap_length(vectors: np.ndarray, limit: float) -> np.ndarray:
+    """2-D vectors (..., 2) shortened, where longer, to length `limit` (direction kept)."""
+    return vectors * np.minimum(1.0, limit / np.maximum(norm2d(vectors), 1e-12))[..., None]
+
+
+def link_distances(uav_positions: np.ndarray, ue_positions: np.ndarray, height_gap: float) -> tuple[np.ndarray, ...]:
+    """2-D and 3-D distances (B, H, N, D) from UEs (B, H, N, 2) to UAVs (B, D, 2) a height gap above.
+
+    x and y are kept apart: broadcasting (B, H, N, 1) against (B, 1, 1, D) writes contiguous
+    output, several times faster than one (B, H, N, D, 2) difference.
+    """
+    position = uav_positions[:, None, None, :, :]
+    dx = ue_positions[..., 0, None] - position[..., 0]
+    dy = ue_positions[..., 1, None] - position[..., 1]
+    squared = dx * dx + dy * dy
+    return np.sqrt(squared), np.sqrt(squared + height_gap * height_gap)
+
+
 def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") -> np.ndarray:
     """Map policy outputs in [-1, 1]^2 to displacements (SPEC section 2).
 
@@ -36,8 +54,7 @@ def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") ->
     """
     a = clip(actions, -1.0, 1.0)
     if mapping == "cartesian":
-        moves = r_max * a
-        return moves * np.minimum(1.0, r_max / np.maximum(norm2d(moves), 1e-12))[..., None]
+        return cap_length(r_max * a, r_max)
     heading = np.pi * a[..., 0]
     distance = (0.5 * r_max) * (a[..., 1] + 1.0)
     moves = np.empty(a.shape)
@@ -50,7 +67,7 @@ def move_to_action(moves: np.ndarray, r_max: float, mapping: str = "polar") -> n
     """Inverse of `action_to_move`: the action that commands `moves` (longer moves are capped)."""
     moves = np.asarray(moves, dtype=np.float64)
     if mapping == "cartesian":
-        return moves * np.minimum(1.0, r_max / np.maximum(norm2d(moves), 1e-12))[..., None] / r_max
+        return cap_length(moves, r_max) / r_max
     distance = np.minimum(norm2d(moves), r_max)
     heading = np.arctan2(moves[..., 1], moves[..., 0])
     return np.stack((heading / np.pi, 2.0 * distance / r_max - 1.0), axis=-1)
@@ -63,21 +80,17 @@ def area_bounds(world: WorldConfig, margin: float = 0.0) -> tuple[np.ndarray, np
     return low, high
 
 
-def reflect(positions: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def reflect(positions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """Fold free-flight coordinates back into [low, high] as a point bouncing off the edges.
 
     Works for any overshoot (a triangle wave), so a fast mover never escapes.
-
-    Returns:
-        (positions inside the box, direction signs +1/-1 relative to the unfolded motion).
     """
     span = high - low
     unfolded = (positions - low) / span
     bounces = np.floor(unfolded)
     frac = unfolded - bounces
     odd = np.mod(bounces, 2.0) == 1.0
-    folded = np.where(odd, high - frac * span, low + frac * span)
-    return folded, np.where(odd, -1.0, 1.0)
+    return np.where(odd, high - frac * span, low + frac * span)
 
 
 def sample_disc(rng: np.random.Generator, shape: tuple[int, ...], radius: float) -> np.ndarray:

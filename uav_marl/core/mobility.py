@@ -18,7 +18,7 @@ def hotspot_tracks(hotspots: HotspotConfig, world: WorldConfig, steps: int) -> n
     start = np.asarray(hotspots.centres, dtype=np.float64)
     velocity = hotspots.speed * unit_vector(np.deg2rad(hotspots.heading_deg))
     t = world.dt * np.arange(steps + 1, dtype=np.float64)[:, None, None]
-    folded, _ = reflect(start[None] + velocity * t, low, high)
+    folded = reflect(start[None] + velocity * t, low, high)
     # A centre on the edge of a degenerate axis (zero span) stays put.
     return np.where(high > low, folded, start[None])
 

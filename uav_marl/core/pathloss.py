@@ -86,19 +86,6 @@ def _two_segments(log_d: np.ndarray, d3d: np.ndarray, near: LogLinear, far: LogL
     return np.where(d3d < breakpoint_m, near(log_d), far(log_d))
 
 
-def uma_los_pathloss_db(d3d: np.ndarray, h_bs: float, h_ut: float, fc_ghz: float,
-                        h_e: float = 1.0) -> np.ndarray:
-    """UMa LoS path loss (dB) with both segments (see `uma_los_segments`)."""
-    return _two_segments(_log10_distance(d3d), d3d, *uma_los_segments(h_bs, h_ut, fc_ghz, h_e),
-                         uma_breakpoint_m(h_bs, h_ut, fc_ghz, h_e))
-
-
-def uma_nlos_pathloss_db(d3d: np.ndarray, h_bs: float, h_ut: float, fc_ghz: float,
-                         street_width: float = 20.0, building_height: float = 20.0) -> np.ndarray:
-    """UMa NLoS path loss (dB) (see `uma_nlos_law`)."""
-    return uma_nlos_law(h_bs, h_ut, fc_ghz, street_width, building_height)(_log10_distance(d3d))
-
-
 # --- TR 36.777 Tables B-1 and B-2, UMa-AV (the aerial end at height h_aerial) ------------------
 
 def uma_av_los_probability(d2d: np.ndarray, h_aerial: float) -> np.ndarray:
@@ -122,16 +109,6 @@ def uma_av_los_law(fc_ghz: float) -> LogLinear:
 def uma_av_nlos_law(h_aerial: float, fc_ghz: float) -> LogLinear:
     """UMa-AV NLoS path loss: -17.5 + (46 - 7 log10(h)) log10(d) + 20 log10(40 pi fc / 3)."""
     return LogLinear(-17.5 + 20.0 * math.log10(40.0 * math.pi * fc_ghz / 3.0), 46.0 - 7.0 * math.log10(h_aerial))
-
-
-def uma_av_los_pathloss_db(d3d: np.ndarray, fc_ghz: float) -> np.ndarray:
-    """UMa-AV LoS path loss (dB) (see `uma_av_los_law`)."""
-    return uma_av_los_law(fc_ghz)(_log10_distance(d3d))
-
-
-def uma_av_nlos_pathloss_db(d3d: np.ndarray, h_aerial: float, fc_ghz: float) -> np.ndarray:
-    """UMa-AV NLoS path loss (dB) (see `uma_av_nlos_law`)."""
-    return uma_av_nlos_law(h_aerial, fc_ghz)(_log10_distance(d3d))
 
 
 def uma_av_shadowing_std_los_db(h_aerial: float) -> float:

@@ -4,7 +4,7 @@ Every face of the package (the PettingZoo env, the centralized gymnasium env and
 vector env) is a thin layer over `World`; the formulas live in the modules it composes.
 
 Randomness: `reset(seed)` derives one generator per concern (scenario, wind, LoS, shadowing,
-fading, measurement noise) from ``SeedSequence(seed)``. The same seed gives the same episode
+fading, AoA noise, UE jitter) from ``SeedSequence(seed)``. The same seed gives the same episode
 bit for bit, and switching one random part off leaves the draws of the others unchanged, so
 ablations compare like with like. A reset without a seed continues the generators.
 """
@@ -17,17 +17,24 @@ from typing import Any
 
 import numpy as np
 
-from uav_marl.config import EnvConfig
+from uav_marl.config import ConfigError, EnvConfig
 from uav_marl.core.aoa import aoa_statistics
 from uav_marl.core.channel import Channel
-from uav_marl.core.geometry import action_to_move, area_bounds, clip, norm2d
+from uav_marl.core.geometry import action_to_move, area_bounds, clip, link_distances, norm2d
 from uav_marl.core.mobility import UAVKinematics, hotspot_tracks, sample_ue_offsets, ue_positions
 from uav_marl.core.observation import ObservationEncoder
-from uav_marl.core.radio import effective_sinr, fair_rate_per_uav, link_weights, sinr_db, ue_rates_mbps
+from uav_marl.core.radio import (
+    effective_sinr,
+    fair_rate_per_uav,
+    link_weights,
+    sinr_db,
+    sum_throughput_mbps,
+    ue_rates_mbps,
+)
 from uav_marl.core.reward import rewards
 from uav_marl.core.wind import sample_wind
 
-STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement")
+STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement", "jitter")
 PHYSICS_FIELDS = ("uav_position", "uav_position_estimate", "hotspot_centre", "ue_position", "wind",
                   "drift", "ue_sinr_db", "ue_rate_mbps", "fair_share", "r_fair", "sum_throughput_mbps")
 """The WorldStep fields that the env faces put in their info dicts."""
@@ -75,6 +82,29 @@ class WorldStep:
         return info
 
 
+MEMORY_LIMIT_BYTES = 4 * 2**30
+"""The largest working set `World` accepts; beyond it construction fails, not a later step."""
+
+
+def check_memory(config: EnvConfig, batch_size: int) -> None:
+    """Refuse, with the numbers, a configuration whose arrays would not fit in memory.
+
+    The per-episode wind (5 arrays of steps x B x 2) and the per-step fading arrays (a few
+    of B x H x N x D x K float32) dominate; an estimate above MEMORY_LIMIT_BYTES is refused.
+    """
+    links = batch_size * config.n_ues * config.n_uavs
+    episode = 5 * config.episode.max_steps * batch_size * 2 * 8
+    per_step = 6 * links * 8 + (4 * links * config.channel.n_prb * 4 if config.channel.fading else 0)
+    trace = (2 * max(links, config.episode.max_steps + 1) * config.channel.n_prb * 4
+             if config.channel.fading and config.channel.fading_sampler == "trace" else 0)
+    total = episode + per_step + trace
+    if total > MEMORY_LIMIT_BYTES:
+        raise ConfigError(f"World: about {total / 2**30:.1f} GiB for batch_size={batch_size}, "
+                         f"episode.max_steps={config.episode.max_steps}, {config.n_ues} UEs x {config.n_uavs} UAVs "
+                         f"x channel.n_prb={config.channel.n_prb}; allowed: up to {MEMORY_LIMIT_BYTES / 2**30:.0f} "
+                         "GiB (use fewer worlds, shorter episodes, fewer UEs or PRBs, or channel.fading=false)")
+
+
 class World:
     """B independent copies of the paper's world, stepped in lockstep.
 
@@ -88,6 +118,7 @@ class World:
             raise ValueError(f"batch_size: got {batch_size!r}; allowed: an integer >= 1")
         self.config = config or EnvConfig()
         cfg = self.config
+        check_memory(cfg, batch_size)
         self.batch_size = batch_size
         self.n_uavs = cfg.n_uavs
         self.ues_per_hotspot = cfg.hotspots.ues_per_hotspot
@@ -203,18 +234,12 @@ class World:
     def _place_ues(self) -> np.ndarray:
         """Mobility: UE positions (B, H, N, 2) at the current step."""
         cfg = self.config
-        return ue_positions(self.tracks[self.t], self.offsets, cfg.hotspots.ue_jitter_std,
-                            self.rng["measurement"], cfg.world)
+        return ue_positions(self.tracks[self.t], self.offsets, cfg.hotspots.ue_jitter_std, self.rng["jitter"],
+                            cfg.world)
 
     def _link_power(self, ues: np.ndarray) -> np.ndarray:
         """Channel: distances, LoS state, path loss and shadowing -> mean link power (mW)."""
-        # x and y apart: broadcasting (B, H, N, 1) against (B, 1, 1, D) writes contiguous output,
-        # several times faster than one (B, H, N, D, 2) difference.
-        position = self.position[:, None, None, :, :]
-        dx = ues[..., 0, None] - position[..., 0]
-        dy = ues[..., 1, None] - position[..., 1]
-        squared = dx * dx + dy * dy
-        return self.channel.link_power(np.sqrt(squared), np.sqrt(squared + self.height_gap * self.height_gap))
+        return self.channel.link_power(*link_distances(self.position, ues, self.height_gap))
 
     def _fading(self) -> np.ndarray | None:
         """Fading: per-PRB fast-fading gains of every link."""
@@ -240,7 +265,7 @@ class World:
         ues = self._place_ues()
         ue_sinr_db, rates, share = self._radio(self._link_power(ues), self._fading())
         r_fair = share.sum(axis=-1)
-        sum_rate = rates.sum(axis=(-1, -2))
+        sum_rate = sum_throughput_mbps(rates)
         observation = self._observe(ue_sinr_db, self._aoa(ues))
         return WorldStep(
             t=self.t, truncated=self.t >= self.max_steps, observation=observation,

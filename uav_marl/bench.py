@@ -27,21 +27,43 @@ BLOCKS = ("suite", "time-to-target")
 STAGES = ("mobility", "channel", "fading", "metrics", "aoa", "observation")
 
 
-def seconds_per_call(fn: Callable[[], Any], repeats: int = 5, min_seconds: float = 0.2) -> float:
-    """Median over `repeats` of the mean time of one call, each repeat lasting >= min_seconds."""
+def _calls_per_repeat(fn: Callable[[], Any], min_seconds: float) -> int:
     fn()
     calls, start = 0, time.perf_counter()
     while calls == 0 or time.perf_counter() - start < min_seconds / 4:
         fn()
         calls += 1
-    per_repeat = max(1, round(min_seconds * calls / (time.perf_counter() - start)))
-    samples = []
+    return max(1, round(min_seconds * calls / (time.perf_counter() - start)))
+
+
+def _timed(fn: Callable[[], Any], calls: int) -> float:
+    start = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - start) / calls
+
+
+def seconds_per_call(fn: Callable[[], Any], repeats: int = 5, min_seconds: float = 0.2) -> float:
+    """Median over `repeats` of the mean time of one call, each repeat lasting >= min_seconds."""
+    calls = _calls_per_repeat(fn, min_seconds)
+    return statistics.median(_timed(fn, calls) for _ in range(repeats))
+
+
+def interleaved_seconds(fns: dict[str, Callable[[], Any]], repeats: int = 5,
+                        min_seconds: float = 0.2) -> dict[str, list[float]]:
+    """Seconds per call of each candidate, measured in turns within every repeat, so that a
+    burst of machine noise hits the candidates alike; returns the per-repeat samples."""
+    calls = {name: _calls_per_repeat(fn, min_seconds) for name, fn in fns.items()}
+    samples: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(per_repeat):
-            fn()
-        samples.append((time.perf_counter() - start) / per_repeat)
-    return statistics.median(samples)
+        for name, fn in fns.items():
+            samples[name].append(_timed(fn, calls[name]))
+    return samples
+
+
+def median_ratio(numerator: list[float], denominator: list[float]) -> float:
+    """Median of the per-repeat ratios of two interleaved sample lists."""
+    return statistics.median(n / d for n, d in zip(numerator, denominator, strict=True))
 
 
 def machine_description() -> str:
@@ -153,11 +175,10 @@ def parallel_env_vs_mpe(repeats: int = 5) -> list[dict[str, Any]]:
         "uav_marl ParallelEnv, iid fading": parallel_env(),
         "uav_marl ParallelEnv, trace fading": parallel_env(channel__fading_sampler="trace"),
     }
-    rows = [{"env": name, "steps/s": 1.0 / seconds_per_call(runner(env), repeats)} for name, env in envs.items()]
-    base = rows[0]["steps/s"]
-    for row in rows:
-        row["x simple_spread"] = row["steps/s"] / base
-    return rows
+    samples = interleaved_seconds({name: runner(env) for name, env in envs.items()}, repeats)
+    base = samples[next(iter(envs))]
+    return [{"env": name, "steps/s": 1.0 / statistics.median(s), "x simple_spread": median_ratio(base, s)}
+            for name, s in samples.items()]
 
 
 def vec_envs(batches: Iterable[int] = (1, 16, 256), repeats: int = 5, sampler: str = "iid") -> list[dict[str, Any]]:
@@ -166,17 +187,19 @@ def vec_envs(batches: Iterable[int] = (1, 16, 256), repeats: int = 5, sampler: s
 
     rows = []
     for batch in batches:
-        row: dict[str, Any] = {"B": batch}
+        steppers = {}
         for name, venv in (("native", BatchedVecEnv(num_worlds=batch, layout="shared",
                                                     channel__fading_sampler=sampler)),
                            ("SuperSuit", supersuit_vec_env(num_worlds=batch, channel__fading_sampler=sampler))):
             venv.seed(0)
             venv.reset()
             actions = np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32)
-            row[f"{name} agent-steps/s"] = venv.num_envs / seconds_per_call(lambda v=venv, a=actions: v.step(a),
-                                                                            repeats)
-        row["native / SuperSuit"] = row["native agent-steps/s"] / row["SuperSuit agent-steps/s"]
-        rows.append(row)
+            steppers[name] = lambda v=venv, a=actions: v.step(a)
+        samples = interleaved_seconds(steppers, repeats)
+        n = batch * make_config().n_uavs
+        rows.append({"B": batch, "native agent-steps/s": n / statistics.median(samples["native"]),
+                     "SuperSuit agent-steps/s": n / statistics.median(samples["SuperSuit"]),
+                     "native / SuperSuit": median_ratio(samples["SuperSuit"], samples["native"])})
     return rows
 
 
@@ -214,6 +237,8 @@ def run_suite(out: str | os.PathLike = "BENCHMARKS.md", quick: bool = False) -> 
         "### ParallelEnv against mpe2 simple_spread_v3", markdown_table(parallel_env_vs_mpe(repeats)),
         "### Native batched VecEnv against the SuperSuit path (shared layout)",
         markdown_table(vec_envs(batches, repeats)),
+        "### The same with the trace fading sampler on both paths",
+        markdown_table(vec_envs(batches[-2:], repeats, sampler="trace")),
         "### TD3 gradient updates: our training loop against a plain torch loop",
         markdown_table([td3_update_rate(updates=50 if quick else 400, repeats=repeats)]),
         "### Training throughput at the quick preset (environment transitions per second, after warm-up)",

@@ -57,21 +57,23 @@ def train_runs(out: Path, preset: str, seed: int) -> dict[str, Path]:
         command = _train_command(runs[algo], config_file)
         if command is not None:
             commands[algo] = (command, config.run.episodes)
-    total = sum(episodes for _, episodes in commands.values())
     parallel = (os.cpu_count() or 1) >= 2
-    with tqdm(total=total, desc="train " + " + ".join(a.upper() for a in commands), unit="episode",
-              disable=not commands) as bar:
-        pending = list(commands.items())
-        active: dict[str, subprocess.Popen] = {}
-        logs = {}
+    # One bar per run, both driven from here by polling the runs' metrics files.
+    bars = {algo: tqdm(total=episodes, desc=f"train {algo.upper()}", unit="episode", position=i)
+            for i, (algo, (_, episodes)) in enumerate(commands.items())}
+    pending = list(commands.items())
+    active: dict[str, subprocess.Popen] = {}
+    logs = {}
+    try:
         while pending or active:
             while pending and (parallel or not active):
                 algo, (command, _) = pending.pop(0)
                 logs[algo] = open(runs_dir / f"{algo}.log", "a")  # noqa: SIM115 - closed below
                 active[algo] = subprocess.Popen(command, stdout=logs[algo], stderr=subprocess.STDOUT)
             time.sleep(1.0)
-            bar.n = sum(min(_episodes_done(runs[a]), commands[a][1]) for a in commands)
-            bar.refresh()
+            for algo, bar in bars.items():
+                bar.n = min(_episodes_done(runs[algo]), commands[algo][1])
+                bar.refresh()
             for algo, process in list(active.items()):
                 if process.poll() is not None:
                     logs[algo].close()
@@ -79,6 +81,9 @@ def train_runs(out: Path, preset: str, seed: int) -> dict[str, Path]:
                     if process.returncode != 0:
                         tail = (runs_dir / f"{algo}.log").read_text()[-2000:]
                         raise RuntimeError(f"training {algo} failed (exit {process.returncode}):\n{tail}")
+    finally:
+        for bar in bars.values():
+            bar.close()
     return runs
 
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from matplotlib.image import imread
 
-from uav_marl import make_config
+from uav_marl import ConfigError, make_config
 from uav_marl.cli import main
 from uav_marl.controllers import CONTROLLERS, make_controller
 from uav_marl.demo import run_demo
@@ -125,3 +125,20 @@ def test_demo_runs_end_to_end_and_reproduces(tmp_path):
         (tmp_path / "two" / "report" / "comparison.md").read_text()
     again = run_demo(tmp_path / "one", preset="smoke", seed=3, episodes=1)  # finished runs are reused
     assert again == first
+
+
+def test_hover_oracle_is_exact_under_the_drag_coupling():
+    # r_max large enough that the command never saturates when the hotspot turns round
+    config = make_config(wind="constant", uavs__wind_coupling="drag", uavs__r_max=1000.0)
+    _, [hover] = run_episodes(make_controller("hover_oracle", config), config, "eval-a", record=True)
+    error = np.linalg.norm(hover.uav_position[80:] - hover.hotspot_centre[80:], axis=-1)
+    assert error.max() < 1e-6
+    with pytest.raises(ConfigError, match="kinematic wind coupling only"):
+        make_controller("position_oracle", config)
+
+
+def test_static_commands_no_move_in_either_action_mapping():
+    for mapping in ("polar", "cartesian"):
+        config = make_config(wind="none", uavs__action_mapping=mapping)
+        _, [static] = run_episodes(make_controller("static", config), config, "eval-b", record=True)
+        assert np.array_equal(static.uav_position[0], static.uav_position[-1])

@@ -160,3 +160,11 @@ def test_run_dir_is_not_overwritten(tmp_path):
     train(config, tmp_path / "run")
     with pytest.raises(FileExistsError, match="--resume"):
         train(config, tmp_path / "run")
+
+
+def test_resuming_a_finished_run_changes_nothing(tmp_path, capsys):
+    run_dir = train(make_train_config("smoke"), tmp_path / "run")
+    before = (run_dir / "final_model.zip").read_bytes()
+    assert resume(run_dir) == run_dir
+    assert "already finished" in capsys.readouterr().err
+    assert (run_dir / "final_model.zip").read_bytes() == before

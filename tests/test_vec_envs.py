@@ -134,3 +134,41 @@ def test_td3_learns_on_supersuit_reproducibly_and_bootstraps_at_the_time_limit()
     # the transition into step 256 of every agent is a time-out, not a terminal state
     assert buffer.dones[255].all() and buffer.timeouts[255].all()
     assert buffer.timeouts[:255].sum() == 0 and buffer.timeouts[256:buffer.pos].sum() == 0
+
+
+def test_final_step_physics_survive_the_auto_reset():
+    supersuit = supersuit_vec_env(num_worlds=2, max_cycles=4)
+    supersuit.reset()
+    for _ in range(4):
+        _, _, dones, infos = supersuit.step(np.zeros((6, 2), dtype=np.float32))
+    assert dones.all()
+    assert all(info["t"] == 4 and "episode_metrics" in info and "terminal_observation" in info for info in infos)
+    assert all(info["t"] == 0 for info in supersuit.reset_infos)
+    native = BatchedVecEnv(num_worlds=2, layout="shared", max_cycles=4)
+    native.reset()
+    for _ in range(4):
+        _, _, _, infos = native.step(np.zeros((6, 2), dtype=np.float32))
+    assert all(info["physics"]["t"] == 4 for info in infos)
+    assert native.physics(0)["t"] == 0  # the world has already started its next episode
+
+
+def test_per_step_physics_in_native_infos_is_opt_in():
+    quiet = BatchedVecEnv(num_worlds=2, layout="centralized")
+    quiet.reset()
+    assert quiet.step(np.zeros((2, 6), dtype=np.float32))[3] == [{}, {}]
+    verbose = BatchedVecEnv(num_worlds=2, layout="centralized", info_physics=True)
+    verbose.reset()
+    infos = verbose.step(np.zeros((2, 6), dtype=np.float32))[3]
+    assert [i["physics"]["t"] for i in infos] == [1, 1]
+    assert infos[0]["physics"]["ue_rate_mbps"].shape == (3, 10)
+
+
+def test_env_method_runs_once_per_simulator():
+    native = BatchedVecEnv(num_worlds=3, layout="shared")
+    calls = []
+    native.probe = lambda: calls.append(1) or len(calls)
+    assert native.env_method("probe", indices=[0, 4, 8]) == [1, 1, 1] and len(calls) == 1
+    supersuit = supersuit_vec_env(num_worlds=2)
+    supersuit.reset()
+    results = supersuit.env_method("get_sim_state", indices=[0, 1, 3])
+    assert results[0] is results[1] and results[0] is not results[2]

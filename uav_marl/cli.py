@@ -17,13 +17,14 @@ from typing import Annotated
 import tyro
 
 from uav_marl.config import ConfigError
+from uav_marl.train.config import TrainConfig
 
 
 @dataclass
 class TrainCommand:
     """Train TD3 or PPO, centralized or parameter-shared, into a run directory."""
 
-    config: Annotated[TrainConfig, tyro.conf.arg(name="")]  # noqa: F821 - resolved in _train
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")]
     preset: str = "quick"
     """Training preset the options start from: paper, quick, smoke, or a YAML/JSON TrainConfig."""
     env_preset: str | None = None
@@ -35,10 +36,9 @@ class TrainCommand:
 
 
 def _train(argv: Sequence[str]) -> int:
-    from uav_marl.train.config import TrainConfig, make_train_config
+    from uav_marl.train.config import make_train_config
     from uav_marl.train.runner import resume, train
 
-    TrainCommand.__annotations__["config"] = Annotated[TrainConfig, tyro.conf.arg(name="")]
     early = argparse.ArgumentParser(add_help=False)
     early.add_argument("--preset", default="quick")
     early.add_argument("--env-preset", default=None)

@@ -33,6 +33,7 @@ from uav_marl.core.geometry import (
     norm2d,
     sample_disc,
 )
+from uav_marl.core.observation import ObservationEncoder
 from uav_marl.core.radio import effective_sinr, fair_rate, link_weights, ue_rates_mbps
 
 
@@ -101,8 +102,8 @@ class AoAFollow:
     def __init__(self, config: EnvConfig, layouts: int = 200) -> None:
         self.config = config
         obs = config.observation
-        self.direction_slice = slice(2 * obs.history + 1, 2 * obs.history + 3)
-        self.spread_index = 2 * obs.history + 3
+        encoder = ObservationEncoder(config)
+        self.direction_slice, self.spread_index = encoder.direction_slice, encoder.spread_index
         # The expected spread at each distance, over random hotspots of the configured size and
         # noise, measured with the simulator's own AoA code. A fixed generator: this is a
         # quadrature, not an episode draw.

@@ -90,7 +90,7 @@ def run_episodes(policy: Policy, config: EnvConfig, scenario: str, episodes: int
     means = metrics.means()
     rows = [{"scenario": scenario, "episode": k, **{name: float(v[k]) for name, v in means.items()}}
             for k in range(episodes)]
-    trajectories = [_trajectory(steps, actions, k, 2 * cfg.observation.history + 3) for k in range(episodes)] \
+    trajectories = [_trajectory(steps, actions, k, world.encoder.spread_index) for k in range(episodes)] \
         if record else []
     return rows, trajectories
 

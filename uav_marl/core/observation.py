@@ -28,9 +28,14 @@ class ObservationEncoder:
         self.sinr_halfrange_db = obs.sinr_halfrange_db
         self.identity = np.eye(self.n_uavs, dtype=np.float32) if obs.agent_id else None
         id_dim = self.n_uavs if obs.agent_id else 0
-        self.dim = 2 * self.history + 4 + id_dim
+        # The layout, named once: positions, then SINR, AoA direction, AoA spread, one-hot.
+        self.positions_slice = slice(0, 2 * self.history)
+        self.sinr_index = 2 * self.history
+        self.direction_slice = slice(self.sinr_index + 1, self.sinr_index + 3)
+        self.spread_index = self.sinr_index + 3
+        self.dim = self.spread_index + 1 + id_dim
         low = -np.ones(self.dim, dtype=np.float32)
-        low[2 * self.history + 3:] = 0.0  # spread and one-hot are non-negative
+        low[self.spread_index:] = 0.0  # spread and one-hot are non-negative
         self.low, self.high = low, np.ones(self.dim, dtype=np.float32)
 
     def scale_positions(self, positions: np.ndarray) -> np.ndarray:
@@ -47,12 +52,11 @@ class ObservationEncoder:
             aoa_direction: (B, D, 2) and aoa_spread: (B, D), from `aoa_statistics`.
         """
         batch = scaled_history.shape[0]
-        h2 = 2 * self.history
         out = np.empty((batch, self.n_uavs, self.dim), dtype=np.float32)
-        out[..., :h2] = scaled_history.reshape(batch, self.n_uavs, h2)
-        out[..., h2] = clip((mean_sinr_db - self.sinr_center_db) / self.sinr_halfrange_db, -1.0, 1.0)
-        out[..., h2 + 1:h2 + 3] = aoa_direction
-        out[..., h2 + 3] = aoa_spread
+        out[..., self.positions_slice] = scaled_history.reshape(batch, self.n_uavs, -1)
+        out[..., self.sinr_index] = clip((mean_sinr_db - self.sinr_center_db) / self.sinr_halfrange_db, -1.0, 1.0)
+        out[..., self.direction_slice] = aoa_direction
+        out[..., self.spread_index] = aoa_spread
         if self.identity is not None:
-            out[..., h2 + 4:] = self.identity
+            out[..., self.spread_index + 1:] = self.identity
         return out

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uav_marl import World, make_config
-from uav_marl.core.channel import rician_power_gains
+from uav_marl.core.channel import FadingBlocks, rician_power_gains
 from uav_marl.core.geometry import move_to_action
 from uav_marl.core.radio import jain_index, rate_percentile, service_availability
 
@@ -73,6 +73,38 @@ def test_fading_gains_are_unit_mean_with_rician_and_rayleigh_variance():
     assert gains[0].var() == pytest.approx((1 + 2 * k) / (1 + k) ** 2, rel=0.03)
     assert gains[1].var() == pytest.approx(1.0, rel=0.03)
     assert gains.min() >= 0.0
+
+
+def test_fading_blocks_draw_each_step_once_and_independently():
+    steps, link_shape, n_prb = 70, (1, 3, 10, 3), 25
+    blocks = FadingBlocks(link_shape, steps, 9.0, n_prb, max_steps=32)
+    rng = np.random.default_rng(0)
+    los = rng.random(link_shape) < 0.5
+    gains = np.stack([blocks.gains(los, rng).copy() for _ in range(steps + 1)])
+    assert blocks.drawn == steps + 1  # blocks of 32, 32 and 7: nothing drawn past the episode
+    assert gains.shape == (steps + 1, *link_shape, n_prb) and gains.dtype == np.float32
+    flat = gains.reshape(steps + 1, -1).astype(float)
+    assert len({row.tobytes() for row in flat}) == steps + 1  # every step has fresh gains
+    lag_one = np.corrcoef(flat[:-1].ravel(), flat[1:].ravel())[0, 1]
+    assert abs(lag_one) < 0.01  # consecutive steps, also across block edges, are independent
+    rayleigh = gains[..., ~los, :].astype(float)
+    assert rayleigh.mean() == pytest.approx(1.0, abs=0.02) and rayleigh.var() == pytest.approx(1.0, rel=0.05)
+    k = 10 ** 0.9
+    rician = gains[..., los, :].astype(float)
+    assert rician.mean() == pytest.approx(1.0, abs=0.02)
+    assert rician.var() == pytest.approx((1 + 2 * k) / (1 + k) ** 2, rel=0.05)
+
+
+def test_fading_blocks_follow_the_seed_and_start_afresh_at_reset():
+    def episode(blocks, seed):
+        rng, los = np.random.default_rng(seed), np.ones((1, 3, 10, 3), dtype=bool)
+        blocks.reset()
+        return np.stack([blocks.gains(los, rng).copy() for _ in range(9)])
+
+    blocks = FadingBlocks((1, 3, 10, 3), 8, 9.0, 25, max_steps=4)
+    first = episode(blocks, 0)
+    np.testing.assert_array_equal(episode(blocks, 0), first)
+    assert not np.array_equal(episode(blocks, 1), first)
 
 
 def test_trace_sampler_matches_iid_statistics():

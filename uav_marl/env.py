@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NoReturn
 
 import gymnasium
 import numpy as np
@@ -109,17 +109,27 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         return self._observations(step), self._infos(step)
 
     def stack_actions(self, actions: Any) -> np.ndarray:
-        """Validate an action dict against the live agents and stack it to (1, D, 2)."""
+        """Check an action dict against the live agents and stack it to (1, D, 2) (finiteness is
+        checked by `World.step`)."""
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions: got {type(actions).__name__}; expected a dict agent -> action")
-        missing = [a for a in self.agents if a not in actions]
-        unknown = [a for a in actions if a not in self.agents]
-        if missing or unknown:
+        if actions.keys() != set(self.agents):
+            missing = [a for a in self.agents if a not in actions]
+            unknown = [a for a in actions if a not in self.agents]
             parts = ([f"missing actions for {missing}"] if missing else []) + (
                 [f"unknown agents {unknown}"] if unknown else [])
             raise KeyError(f"actions: {'; '.join(parts)}; expected exactly {self.agents}")
-        stacked = np.empty((1, len(self.agents), 2))
-        for d, agent in enumerate(self.agents):
+        try:  # the fast path: one conversion for all agents; World.step checks finiteness
+            stacked = np.array([actions[a] for a in self.agents], dtype=np.float64)
+        except (TypeError, ValueError):
+            stacked = None
+        if stacked is None or stacked.shape != (len(self.agents), 2):
+            self._raise_bad_action(actions)
+        return stacked[None]
+
+    def _raise_bad_action(self, actions: Mapping[str, Any], cause: Exception | None = None) -> NoReturn:
+        """Name the first agent whose action is not numeric, not of shape (2,) or not finite."""
+        for agent in self.agents:
             try:
                 action = np.asarray(actions[agent], dtype=np.float64)
             except (TypeError, ValueError) as err:
@@ -127,21 +137,23 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
             if action.shape != (2,):
                 raise ValueError(f"{agent}: action has shape {action.shape}; expected (2,)")
             if not np.isfinite(action).all():
-                raise ValueError(f"{agent}: action {action.tolist()} contains NaN or inf")
-            stacked[0, d] = action
-        return stacked
+                raise ValueError(f"{agent}: action {action.tolist()} contains NaN or inf") from cause
+        raise ValueError(f"actions: could not stack them to shape ({len(self.agents)}, 2)") from cause
 
     def step(self, actions: Mapping[str, Any]):
         """Apply one action per live agent; returns (obs, rewards, terminations, truncations, infos)."""
         if not self.agents:
             raise RuntimeError("step() called with no live agents: the episode has ended or reset() "
                                "was never called; call reset()")
-        step = self.world.step(self.stack_actions(actions))
+        try:
+            step = self.world.step(self.stack_actions(actions))
+        except ValueError as err:  # the World refused the actions (and changed nothing): name the agent
+            self._raise_bad_action(actions, err)
         self.last_step = step
         self.episode_metrics.add(step)
         agents = self.agents
         observations, infos = self._observations(step), self._infos(step)
-        rewards = {a: float(step.reward[0, d]) for d, a in enumerate(agents)}
+        rewards = dict(zip(agents, step.reward[0].tolist(), strict=True))
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, step.truncated)
         if step.truncated:

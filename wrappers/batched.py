@@ -28,6 +28,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import EnvConfig, make_config
 from uav_marl.core import World, WorldStep
+from uav_marl.core.arrays import axis_mean
 from uav_marl.core.episode import EpisodeMetrics
 from uav_marl.env import joint_spaces
 
@@ -70,7 +71,7 @@ class BatchedVecEnv(VecEnv):
     def _rewards(self, step: WorldStep) -> np.ndarray:
         if self.layout == "shared":
             return step.reward.reshape(-1).astype(np.float32)
-        return step.reward.mean(axis=-1).astype(np.float32)
+        return axis_mean(step.reward, -1).astype(np.float32)
 
     def _reset_world(self, seed: int | None, options: Mapping[str, Any]) -> np.ndarray:
         unknown = sorted(set(options) - {"uav_positions"})

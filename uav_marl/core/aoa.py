@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from uav_marl.core.arrays import axis_mean
 from uav_marl.core.geometry import norm2d
 
 _TINY = 1e-12
@@ -40,6 +41,6 @@ def aoa_statistics(uav_positions: np.ndarray, ue_positions: np.ndarray, noise_st
         unit = np.stack((np.cos(azimuth), np.sin(azimuth)), axis=-1) * (dist > _TINY)[..., None]
     else:
         unit = rel / np.maximum(dist, _TINY)[..., None]
-    resultant = unit.mean(axis=-2)
+    resultant = axis_mean(unit, -2)
     length = np.minimum(norm2d(resultant), 1.0)
     return resultant / np.maximum(length, _MIN_RESULTANT)[..., None], 1.0 - length

@@ -21,36 +21,91 @@ def db_to_linear(db: np.ndarray | float) -> np.ndarray | float:
     return np.exp(db * _DB)
 
 
-def rician_power_gains(los: np.ndarray, k_db: float, n_prb: int, rng: np.random.Generator) -> np.ndarray:
-    """Unit-mean fast-fading power gains |h|^2 per PRB, float32, shape los.shape + (n_prb,).
+def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-mean fast-fading power gains |h|^2 for both link states from one set of draws.
 
-    h = a + b g with g ~ CN(0, 1): Rician with K = a^2 / b^2 where `los` is True, Rayleigh
-    (a = 0, b = 1) elsewhere. With |g|^2 = E ~ Exp(1) and phase phi ~ U(0, 2 pi),
-    |h|^2 = a^2 + b^2 E + 2 a b sqrt(E) cos(phi). Both come from one block of uniforms
-    (E by inversion, E = -ln(1 - u)), the cheapest draw numpy offers.
+    h = a + b g with g ~ CN(0, 1): Rician with K = a^2 / b^2 (LoS), Rayleigh (a = 0, b = 1,
+    NLoS). With |g|^2 = E ~ Exp(1) and phase phi ~ U(0, 2 pi), |h|^2 = a^2 + b^2 E +
+    2 a b sqrt(E) cos(phi). Both come from one block of uniforms (E by inversion, E = -ln(1 - u)),
+    the cheapest draw numpy offers.
+
+    Returns:
+        (rayleigh, rician - rayleigh), float32 arrays of `shape`: a link in LoS gets their sum,
+        an NLoS link the first, so the state can be chosen after the draw by arithmetic.
     """
     k = 10.0 ** (k_db / 10.0)
-    los = los[..., None]
     f32 = np.float32
-    # Per-state constants as arithmetic on the 0/1 mask (np.where is slow on random masks).
-    a2 = los * f32(k / (k + 1.0))
-    b2 = f32(1.0) - los * f32(k / (k + 1.0))
-    two_ab = los * f32(2.0 * math.sqrt(k) / (k + 1.0))
-    shape = (*los.shape[:-1], n_prb)
-    uniforms = rng.random((2, *shape), dtype=f32)
-    energy = -np.log1p(-uniforms[0])
-    cos_phase = np.cos(f32(2.0 * np.pi) * uniforms[1])
-    return a2 + b2 * energy + two_ab * np.sqrt(energy) * cos_phase
+    a2 = f32(k / (k + 1.0))
+    # In place: at large batches fresh temporaries cost more (page faults) than the arithmetic.
+    energy, excess = rng.random((2, *shape), dtype=f32)
+    np.subtract(f32(1.0), energy, out=energy)
+    np.log(energy, out=energy)
+    np.negative(energy, out=energy)
+    excess *= f32(2.0 * np.pi)
+    np.cos(excess, out=excess)
+    excess *= np.sqrt(energy)
+    excess *= f32(2.0 * math.sqrt(k) / (k + 1.0))
+    # Rician minus Rayleigh: a^2 + (b^2 - 1) E + 2 a b sqrt(E) cos(phi), with b^2 - 1 = -a^2.
+    excess += a2
+    excess -= a2 * energy
+    return energy, excess
+
+
+def rician_power_gains(los: np.ndarray, k_db: float, n_prb: int, rng: np.random.Generator) -> np.ndarray:
+    """Fast-fading power gains per PRB, float32, shape los.shape + (n_prb,): Rician where `los`
+    is True, Rayleigh elsewhere (see `fading_gain_pairs`)."""
+    rayleigh, rician_excess = fading_gain_pairs((*los.shape, n_prb), k_db, rng)
+    return rayleigh + los[..., None] * rician_excess
+
+
+class FadingBlocks:
+    """I.i.d. fading drawn for several steps at once.
+
+    At one world a step's few thousand gains cost less in arithmetic than in numpy call
+    overhead, so the draws and transforms of up to `max_steps` steps (and `max_gains` gains)
+    are made in one go; each step then only selects the state of its links. The gains are
+    independent over steps and links exactly as per-step draws would be. Blocks stop at the
+    episode's end (reset plus `steps` steps), so no draw is wasted.
+    """
+
+    def __init__(self, link_shape: tuple[int, ...], steps: int, k_db: float, n_prb: int, max_steps: int = 32,
+                 max_gains: int = 2**20) -> None:
+        self.shape = (*link_shape, n_prb)
+        self.calls_per_episode = steps + 1
+        self.k_db = k_db
+        self.block_steps = max(1, min(max_steps, max_gains // math.prod(self.shape)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Start the episode with an empty block."""
+        self.rayleigh = self.rician_excess = np.empty((0, *self.shape), dtype=np.float32)
+        self.next = 0
+        self.drawn = 0
+
+    def gains(self, los: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Power gains (link_shape + (n_prb,)) of the next step for links in state `los`."""
+        if self.next == len(self.rayleigh):
+            size = min(self.block_steps, max(1, self.calls_per_episode - self.drawn))
+            self.rayleigh, self.rician_excess = fading_gain_pairs((size, *self.shape), self.k_db, rng)
+            self.next = 0
+            self.drawn += size
+        step = self.next
+        self.next += 1
+        gains = self.rician_excess[step]  # each step's slice is used once, so combine in place
+        gains *= los[..., None]
+        gains += self.rayleigh[step]
+        return gains
 
 
 class FadingTrace:
     """Pre-generated per-episode fading, walked by each link from a random offset.
 
-    The trace holds `rows` PRB vectors for each state (Rician, Rayleigh). Link l at step t
+    The trace holds `rows` PRB vectors for each state (Rayleigh, Rician). Link l at step t
     reads row (offset_l + t) mod rows, with distinct offsets, so at any step no two links
     share a row and, with rows >= episode length, no link repeats a row within an episode.
     This is the fading-trace technique of system-level simulators; it replaces ~2 draws per
-    gain per step by one gather.
+    gain per step by one gather. Each state's rows are followed by a copy of its first
+    steps + 1 rows, so that the lookup needs no modulo.
     """
 
     def __init__(self, link_shape: tuple[int, ...], steps: int, k_db: float, n_prb: int,
@@ -58,14 +113,15 @@ class FadingTrace:
         n_links = math.prod(link_shape)
         self.rows = max(n_links, steps + 1)
         states = np.zeros((2, self.rows), dtype=bool)
-        states[0] = True  # first half Rician (LoS), second half Rayleigh (NLoS)
-        self.table = rician_power_gains(states, k_db, n_prb, rng).reshape(2 * self.rows, n_prb)
+        states[1] = True  # first Rayleigh (NLoS), then Rician (LoS): the LoS flag selects the half
+        table = rician_power_gains(states, k_db, n_prb, rng)
+        self.stride = self.rows + steps + 1
+        self.table = np.concatenate((table, table[:, :steps + 1]), axis=1).reshape(2 * self.stride, n_prb)
         self.offsets = rng.permutation(self.rows)[:n_links].reshape(link_shape)
 
     def gains(self, los: np.ndarray, t: int) -> np.ndarray:
-        """Power gains (link_shape + (n_prb,)) at step `t` for links in state `los`."""
-        rows = (self.offsets + t) % self.rows
-        return self.table[rows + self.rows * ~los]
+        """Power gains (link_shape + (n_prb,)) at step `t` (0 to steps) for links in state `los`."""
+        return self.table[(self.offsets + t) + self.stride * los]
 
 
 class Channel:
@@ -86,6 +142,7 @@ class Channel:
         self.los_draw: np.ndarray | None = None
         self.shadow: np.ndarray | None = None
         self.trace: FadingTrace | None = None
+        self.blocks = FadingBlocks(self.link_shape, self.steps, ch.rician_k_db, ch.n_prb)
         self.los: np.ndarray | None = None
 
     def reset(self, rng_los: np.random.Generator, rng_shadow: np.random.Generator,
@@ -95,6 +152,7 @@ class Channel:
         self.shadow = rng_shadow.standard_normal(self.link_shape) if self.config.shadowing else None
         self.trace = (FadingTrace(self.link_shape, self.steps, self.config.rician_k_db, self.config.n_prb, rng_fading)
                       if self.config.fading and self.config.fading_sampler == "trace" else None)
+        self.blocks.reset()
         self.los = None
 
     def advance_shadowing(self, rng_shadow: np.random.Generator) -> None:
@@ -137,4 +195,4 @@ class Channel:
             return None
         if self.trace is not None:
             return self.trace.gains(self.los, t)
-        return rician_power_gains(self.los, self.config.rician_k_db, self.config.n_prb, rng_fading)
+        return self.blocks.gains(self.los, rng_fading)

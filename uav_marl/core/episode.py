@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from uav_marl.config import MetricsConfig
+from uav_marl.core.arrays import axis_mean
 from uav_marl.core.radio import hotspot_distance, jain_index, rate_percentile, service_availability
 from uav_marl.core.world import WorldStep
 
@@ -17,7 +18,7 @@ DETAILED_METRICS = (*BASIC_METRICS, "rate_p5_mbps", "rate_median_mbps", "jain_in
 
 def step_metrics(step: WorldStep, config: MetricsConfig, detailed: bool = False) -> dict[str, np.ndarray]:
     """The step's metrics per world (each of shape (B,)); 'reward' is the mean over agents."""
-    out = {"reward": step.reward.mean(axis=-1), "r_fair": step.r_fair,
+    out = {"reward": axis_mean(step.reward, -1), "r_fair": step.r_fair,
            "sum_throughput_mbps": step.sum_throughput_mbps}
     if detailed:
         rates = step.ue_rate_mbps
@@ -46,8 +47,12 @@ class EpisodeMetrics:
         self.steps = 0
 
     def add(self, step: WorldStep) -> None:
-        for name, value in step_metrics(step, self.config, self.detailed).items():
-            self.sums[name] = self.sums[name] + value if name in self.sums else np.array(value, dtype=np.float64)
+        metrics = step_metrics(step, self.config, self.detailed)
+        if self.sums:
+            for name, value in metrics.items():
+                self.sums[name] += value
+        else:
+            self.sums = {name: np.array(value, dtype=np.float64) for name, value in metrics.items()}
         self.steps += 1
 
     def means(self) -> dict[str, np.ndarray]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from uav_marl.config import WorldConfig
@@ -41,13 +43,17 @@ def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") ->
 
     'polar' (the paper): ``a[..., 0]`` maps linearly to the heading beta in [-180, 180)
     degrees (east = 0, counter-clockwise) and ``a[..., 1]`` to the distance r in [0, r_max].
-    'cartesian': the move is ``a r_max``, shortened to length r_max. Out-of-range values are
-    clipped; callers reject non-finite actions before this.
+    'cartesian': the move is ``a r_max``, shortened to length r_max. 'disc': the square is
+    mapped onto the disc of radius r_max by the elliptical grid mapping
+    ``(a0 sqrt(1 - a1^2 / 2), a1 sqrt(1 - a0^2 / 2))``: the square's edge goes to the circle, so a
+    tanh policy reaches full speed with one saturated component and steers with the other
+    (under 'cartesian' both saturate and the heading sticks to a diagonal). Out-of-range values
+    are clipped; callers reject non-finite actions before this.
 
     Args:
         actions: array (..., 2).
         r_max: largest displacement (m).
-        mapping: 'polar' or 'cartesian'.
+        mapping: 'polar', 'cartesian' or 'disc'.
 
     Returns:
         Displacements (..., 2) in metres.
@@ -55,6 +61,12 @@ def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") ->
     a = clip(actions, -1.0, 1.0)
     if mapping == "cartesian":
         return cap_length(r_max * a, r_max)
+    if mapping == "disc":
+        squared = a * a
+        moves = np.empty(a.shape)
+        moves[..., 0] = a[..., 0] * np.sqrt(1.0 - 0.5 * squared[..., 1])
+        moves[..., 1] = a[..., 1] * np.sqrt(1.0 - 0.5 * squared[..., 0])
+        return r_max * moves
     heading = np.pi * a[..., 0]
     distance = (0.5 * r_max) * (a[..., 1] + 1.0)
     moves = np.empty(a.shape)
@@ -68,6 +80,15 @@ def move_to_action(moves: np.ndarray, r_max: float, mapping: str = "polar") -> n
     moves = np.asarray(moves, dtype=np.float64)
     if mapping == "cartesian":
         return cap_length(moves, r_max) / r_max
+    if mapping == "disc":  # the inverse elliptical grid mapping (Fong 2015)
+        u, v = np.moveaxis(cap_length(moves, r_max) / r_max, -1, 0)
+        root2 = 2.0 * math.sqrt(2.0)
+        across = u * u - v * v
+
+        def half_difference(base: np.ndarray, w: np.ndarray) -> np.ndarray:
+            return 0.5 * (np.sqrt(np.maximum(base + root2 * w, 0.0)) - np.sqrt(np.maximum(base - root2 * w, 0.0)))
+
+        return np.stack((half_difference(2.0 + across, u), half_difference(2.0 - across, v)), axis=-1)
     distance = np.minimum(norm2d(moves), r_max)
     heading = np.arctan2(moves[..., 1], moves[..., 0])
     return np.stack((heading / np.pi, 2.0 * distance / r_max - 1.0), axis=-1)

@@ -26,8 +26,9 @@ MIN_DISTANCE_M = 10.0
 def uma_los_probability(d2d: np.ndarray) -> np.ndarray:
     """P_LoS = min(18/d, 1) (1 - exp(-d/63)) + exp(-d/63), d the 2-D distance (m)."""
     d = np.maximum(d2d, MIN_DISTANCE_M)
-    decay = np.exp(-d / 63.0)
-    return np.minimum(18.0 / d, 1.0) * (1.0 - decay) + decay
+    decay = np.exp(d * (-1.0 / 63.0))
+    near = np.minimum(18.0 / d, 1.0)
+    return near + decay * (1.0 - near)
 
 
 def uma_breakpoint_m(h_bs: float, h_ut: float, fc_ghz: float, h_e: float = 1.0) -> float:
@@ -81,7 +82,8 @@ def _log10_distance(d: np.ndarray) -> np.ndarray:
 
 def _two_segments(log_d: np.ndarray, d3d: np.ndarray, near: LogLinear, far: LogLinear,
                   breakpoint_m: float) -> np.ndarray:
-    if d3d.max(initial=0.0) < breakpoint_m:  # the usual case: every link below the breakpoint
+    # The usual case: every link below the breakpoint (ufunc reduce: ndarray.max adds ~1 us).
+    if np.maximum.reduce(d3d, axis=None, initial=0.0) < breakpoint_m:
         return near(log_d)
     return np.where(d3d < breakpoint_m, near(log_d), far(log_d))
 

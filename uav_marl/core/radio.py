@@ -42,8 +42,10 @@ def effective_sinr(rx_mw: np.ndarray, fading: np.ndarray | None, noise_mw: float
     # which would cancel catastrophically in float32 when the signal dominates.
     dtype = fading.dtype
     per_link = np.matmul(split.astype(dtype), fading)  # (B, H, N, 2, K)
-    per_prb = per_link[..., 0, :] / (per_link[..., 1, :] + dtype.type(noise_mw))
-    return per_prb.sum(axis=-1).astype(np.float64) / fading.shape[-1]
+    signal, interference = per_link[..., 0, :], per_link[..., 1, :]
+    interference += dtype.type(noise_mw)  # in place: no fresh (B, H, N, K) temporaries
+    np.divide(signal, interference, out=interference)
+    return np.add.reduce(interference, axis=-1).astype(np.float64) * (1.0 / fading.shape[-1])
 
 
 def sinr_db(sinr: np.ndarray) -> np.ndarray:
@@ -56,7 +58,7 @@ def ue_rates_mbps(sinr: np.ndarray, bandwidth_mhz: float) -> np.ndarray:
 
     `sinr` is (B, H, N); U_d = N, the UEs of the serving UAV.
     """
-    return (bandwidth_mhz / sinr.shape[-1]) * np.log1p(sinr) / LN2
+    return np.log1p(sinr) * (bandwidth_mhz / sinr.shape[-1] / LN2)
 
 
 def fair_rate_per_uav(rates_mbps: np.ndarray, floor_mbps: float) -> np.ndarray:

@@ -35,4 +35,6 @@ def rewards(config: RewardConfig, r_fair: np.ndarray, fair_share: np.ndarray,
         team = r_fair
     else:
         team = sum_rate_mbps
-    return np.repeat(team[:, None], n_uavs, axis=1)
+    out = np.empty(fair_share.shape)  # a broadcast copy: cheaper than np.repeat on small arrays
+    out[...] = team[:, None]
+    return out

@@ -19,6 +19,7 @@ import numpy as np
 
 from uav_marl.config import ConfigError, EnvConfig
 from uav_marl.core.aoa import aoa_statistics
+from uav_marl.core.arrays import axis_mean
 from uav_marl.core.channel import Channel
 from uav_marl.core.geometry import action_to_move, area_bounds, clip, link_distances, norm2d
 from uav_marl.core.mobility import UAVKinematics, hotspot_tracks, sample_ue_offsets, ue_positions
@@ -95,9 +96,14 @@ def check_memory(config: EnvConfig, batch_size: int) -> None:
     links = batch_size * config.n_ues * config.n_uavs
     episode = 5 * config.episode.max_steps * batch_size * 2 * 8
     per_step = 6 * links * 8 + (4 * links * config.channel.n_prb * 4 if config.channel.fading else 0)
-    trace = (2 * max(links, config.episode.max_steps + 1) * config.channel.n_prb * 4
-             if config.channel.fading and config.channel.fading_sampler == "trace" else 0)
-    total = episode + per_step + trace
+    steps = config.episode.max_steps
+    if not config.channel.fading:
+        fading = 0
+    elif config.channel.fading_sampler == "trace":
+        fading = 2 * (max(links, steps + 1) + steps + 1) * config.channel.n_prb * 4
+    else:
+        fading = 4 * 2**20 * 4  # FadingBlocks: a few float32 arrays of at most 2^20 gains
+    total = episode + per_step + fading
     if total > MEMORY_LIMIT_BYTES:
         raise ConfigError(f"World: about {total / 2**30:.1f} GiB for batch_size={batch_size}, "
                          f"episode.max_steps={config.episode.max_steps}, {config.n_ues} UEs x {config.n_uavs} UAVs "
@@ -258,7 +264,7 @@ class World:
 
     def _observe(self, ue_sinr_db: np.ndarray, aoa: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """Observation: encode history, mean SINR and AoA."""
-        return self.encoder.encode(self.scaled_history, ue_sinr_db.mean(axis=-1), *aoa)
+        return self.encoder.encode(self.scaled_history, axis_mean(ue_sinr_db, -1), *aoa)
 
     def _measure(self, wind: np.ndarray, drift: np.ndarray) -> WorldStep:
         """Radio, observation and reward at the current positions."""

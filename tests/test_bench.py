@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from uav_marl.bench import markers, run_suite, run_time_to_target, seconds_per_call
+from uav_marl.bench import markers, run_settings, run_suite, run_time_to_target, seconds_per_call
+from uav_marl.train.config import make_train_config
 
 pytestmark = pytest.mark.slow
 
@@ -40,6 +41,15 @@ def test_time_to_target_smoke(tmp_path):
                               limit_minutes=0.0, workers=1, preset="smoke")
     assert "| TD3 smoke |" in body and "no (limit 0 min)" in body
     assert markers("time-to-target")[0] in out.read_text()
+
+
+def test_run_settings_name_what_differs_from_the_preset():
+    quick = make_train_config("quick", run__algo="td3")
+    assert run_settings(quick) == "8 worlds, 3x256, UTD 0.25, batch 256, actions cartesian, reward sigmoid"
+    varied = make_train_config("quick", run__algo="td3", td3__n_step_returns=3, env__reward__slope=0.1,
+                               env__reward__midpoint=10.0, env__uavs__action_mapping="disc")
+    assert run_settings(varied).endswith("actions disc, reward sigmoid (slope 0.1, midpoint 10), 3-step returns")
+    assert "n_steps 256, batch 512" in run_settings(make_train_config("quick", run__algo="ppo"))
 
 
 def test_seconds_per_call_is_a_median_of_repeats():

@@ -138,7 +138,7 @@ def test_hover_oracle_is_exact_under_the_drag_coupling():
 
 
 def test_static_commands_no_move_in_either_action_mapping():
-    for mapping in ("polar", "cartesian"):
+    for mapping in ("polar", "cartesian", "disc"):
         config = make_config(wind="none", uavs__action_mapping=mapping)
         _, [static] = run_episodes(make_controller("static", config), config, "eval-b", record=True)
         assert np.array_equal(static.uav_position[0], static.uav_position[-1])

@@ -56,6 +56,21 @@ def test_action_mapping_and_its_inverse():
     np.testing.assert_allclose(action_to_move(move_to_action(np.array([[60.0, 0.0]]), 20.0), 20.0), [[20.0, 0.0]])
 
 
+def test_disc_action_mapping_reaches_full_speed_on_the_edge_and_inverts():
+    edge = np.array([[1.0, 0.3], [1.0, -1.0], [-0.2, 1.0], [0.0, -1.0]])
+    moves = action_to_move(edge, 20.0, "disc")
+    np.testing.assert_allclose(np.hypot(moves[:, 0], moves[:, 1]), 20.0)  # the square's edge is full speed
+    np.testing.assert_allclose(action_to_move(np.array([[0.5, 0.0], [0.0, 0.0]]), 20.0, "disc"), [[10.0, 0.0], [0, 0]])
+    headings = np.degrees(np.arctan2(*action_to_move(np.stack((np.ones(9), np.linspace(-1, 1, 9)), -1), 20.0,
+                                                     "disc").T[::-1]))
+    assert np.all(np.diff(headings) > 0) and headings[0] == pytest.approx(-45) and headings[-1] == pytest.approx(45)
+    actions = np.random.default_rng(0).uniform(-1, 1, (1000, 2))
+    np.testing.assert_allclose(move_to_action(action_to_move(actions, 20.0, "disc"), 20.0, "disc"), actions,
+                               atol=1e-9)
+    np.testing.assert_allclose(action_to_move(move_to_action(np.array([[0.0, -60.0]]), 20.0, "disc"), 20.0, "disc"),
+                               [[0.0, -20.0]], atol=1e-9)
+
+
 def test_kinematic_coupling_adds_wind_and_clips():
     cfg = EnvConfig()
     kin = UAVKinematics(cfg.uavs, cfg.world)

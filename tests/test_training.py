@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import VectorizedActionNoise
 
 from uav_marl.evaluation import run_episodes
@@ -116,9 +117,18 @@ def test_update_to_data_cadence():
     assert td3_cadence(config.td3.__class__(update_to_data=2.0), 3, 256) == (1, 6)
 
 
-@pytest.mark.parametrize("algo", ["td3", "ppo"])
-def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo):
-    config = make_train_config("smoke", run__algo=algo, run__episodes=8, run__checkpoint_every_episodes=4)
+def test_n_step_returns_use_sb3_n_step_buffer():
+    config = make_train_config("smoke", td3__n_step_returns=4)
+    model = build_model(config, make_vec_env(config))
+    assert isinstance(model.replay_buffer, NStepReplayBuffer)
+    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (4, config.td3.gamma)
+    assert not isinstance(build_model(make_train_config("smoke"), make_vec_env(config)).replay_buffer,
+                          NStepReplayBuffer)
+
+
+@pytest.mark.parametrize(("algo", "extra"), [("td3", {}), ("ppo", {}), ("td3", {"td3__n_step_returns": 3})])
+def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo, extra):
+    config = make_train_config("smoke", run__algo=algo, run__episodes=8, run__checkpoint_every_episodes=4, **extra)
     reference = train(config, tmp_path / "reference")
 
     original = EpisodeRecorder._on_step

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 from stable_baselines3 import PPO, TD3
+from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -137,9 +138,14 @@ def build_model(config: TrainConfig, venv: VecEnv) -> TD3 | PPO:
     if run.algo == "td3":
         td3 = config.td3
         train_freq, gradient_steps = td3_cadence(td3, venv.num_envs, config.env.episode.max_steps)
+        # The n-step buffer is named here, not through `n_steps`, so that a saved model reloads
+        # with the same buffer (SB3 warns when both are set, as they are after a load).
+        n_step = td3.n_step_returns > 1
         return PaperTD3(
             "MlpPolicy", venv, learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
             learning_starts=td3.warmup_steps, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
+            replay_buffer_class=NStepReplayBuffer if n_step else None,
+            replay_buffer_kwargs={"n_steps": td3.n_step_returns, "gamma": td3.gamma} if n_step else None,
             train_freq=(train_freq, "step"), gradient_steps=gradient_steps,
             action_noise=ScheduledNormalNoise(venv.action_space.shape[0], td3.exploration_start),
             policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,

@@ -46,6 +46,9 @@ class TD3Config(Section):
     """Minibatch size."""
     gamma: float = bounded(0.99, ge=0.0, le=1.0)
     """Discount factor."""
+    n_step_returns: int = bounded(1, ge=1, le=256)
+    """Rewards summed into each critic target before bootstrapping (1: the paper's TD3; more
+    uses SB3's n-step replay buffer, which spreads reward back faster)."""
     tau: float = bounded(0.005, gt=0.0, le=1.0)
     """Polyak coefficient of the target networks."""
     max_grad_norm: float = bounded(1.0, gt=0.0, le=1e6)

@@ -413,12 +413,7 @@ def time_to_target(config: Any, run_dir: str | os.PathLike, label: str, fraction
     hit = next(((e, g) for e, g in points if reached(_scenario_means(g))), None)
     episode, group = hit if hit is not None else points[-1]
     means = _scenario_means(group)
-    td3 = config.td3
-    settings = (f"{config.run.num_worlds} worlds, " + (f"{td3.hidden_layers}x{td3.hidden_units}, UTD "
-                f"{td3.update_to_data:g}, batch {td3.batch_size}" if config.run.algo == "td3" else
-                f"{config.ppo.hidden_layers}x{config.ppo.hidden_units}, n_steps {config.ppo.n_steps}, "
-                f"batch {config.ppo.batch_size}") + f", actions {config.env.uavs.action_mapping}")
-    return {"run": label, "settings": settings,
+    return {"run": label, "settings": run_settings(config),
             "target R_fair (a / b)": f"{target['eval-a']:.1f} / {target['eval-b']:.1f}",
             "reached": "yes" if hit is not None else f"no (limit {limit_minutes:g} min)",
             "wall-clock (min)": float(group["wall_seconds"].iloc[0]) / 60, "env steps": int(group["env_steps"].iloc[0]),
@@ -427,13 +422,36 @@ def time_to_target(config: Any, run_dir: str | os.PathLike, label: str, fraction
                 *(max(_scenario_means(g)[s] for _, g in points if _scenario_means(g)) for s in ("eval-a", "eval-b")))}
 
 
+def run_settings(config: Any) -> str:
+    """The settings of a training run that time-to-target compares, in one line."""
+    td3, reward = config.td3, config.env.reward
+    default_reward = type(reward)()
+    settings = (f"{config.run.num_worlds} worlds, " + (f"{td3.hidden_layers}x{td3.hidden_units}, UTD "
+                f"{td3.update_to_data:g}, batch {td3.batch_size}" if config.run.algo == "td3" else
+                f"{config.ppo.hidden_layers}x{config.ppo.hidden_units}, n_steps {config.ppo.n_steps}, "
+                f"batch {config.ppo.batch_size}") + f", actions {config.env.uavs.action_mapping}, reward {reward.kind}")
+    if (reward.slope, reward.midpoint) != (default_reward.slope, default_reward.midpoint):
+        settings += f" (slope {reward.slope:g}, midpoint {reward.midpoint:g})"
+    if config.run.algo == "td3" and td3.n_step_returns > 1:
+        settings += f", {td3.n_step_returns}-step returns"
+    return settings
+
+
+GENTLE_SIGMOID = {"env__reward__slope": 0.1, "env__reward__midpoint": 10.0}
+"""A flatter team sigmoid: its slope is felt from R_fair of about -10 (two UAVs far away) upwards."""
+
 TIME_TO_TARGET_RUNS: dict[str, dict[str, Any]] = {
     "TD3 centralized (quick preset)": {"run__algo": "td3"},
-    "TD3 centralized, 2x256, UTD 0.5": {"run__algo": "td3", "td3__hidden_layers": 2, "td3__update_to_data": 0.5,
-                                        "td3__exploration_end": 0.02},
-    "TD3 centralized, 2x128, UTD 0.25": {"run__algo": "td3", "td3__hidden_layers": 2, "td3__hidden_units": 128},
-    "TD3 shared, 2x256, UTD 0.125": {"run__algo": "td3", "run__mode": "shared", "td3__hidden_layers": 2,
-                                     "td3__update_to_data": 0.125},
+    "TD3 centralized, local reward": {"run__algo": "td3", "env__reward__kind": "local"},
+    "TD3 centralized, local reward, fast decay": {"run__algo": "td3", "env__reward__kind": "local",
+                                                  "td3__exploration_decay_fraction": 0.05},
+    "TD3 centralized, gentle sigmoid": {"run__algo": "td3", **GENTLE_SIGMOID},
+    "TD3 centralized, disc actions": {"run__algo": "td3", "env__uavs__action_mapping": "disc"},
+    "TD3 centralized, disc actions, gentle sigmoid": {"run__algo": "td3", "env__uavs__action_mapping": "disc",
+                                                      **GENTLE_SIGMOID},
+    "TD3 shared, 2x256, UTD 0.125, gentle sigmoid": {"run__algo": "td3", "run__mode": "shared",
+                                                     "td3__hidden_layers": 2, "td3__update_to_data": 0.125,
+                                                     **GENTLE_SIGMOID},
     "PPO centralized (quick preset)": {"run__algo": "ppo"},
 }
 """The settings measured for time-to-target: the quick preset and the best variants found."""

@@ -78,9 +78,11 @@ class UAVConfig(Section):
     """Flight altitude (m); TR 36.814 UMa BS heights 10-150 m (UMa-AV: above 22.5 m, at most 100 m)."""
     r_max: float = bounded(20.0, gt=0.0, le=1000.0)
     """Largest commanded displacement per step (m)."""
-    action_mapping: Literal["polar", "cartesian"] = "polar"
+    action_mapping: Literal["polar", "cartesian", "disc"] = "polar"
     """'polar' (the paper): a0 -> heading in [-180, 180) deg linearly, a1 -> distance in [0, r_max];
-    'cartesian': a * r_max, shortened to r_max, which has no seam at +-180 deg for tanh policies."""
+    'cartesian': a * r_max, shortened to r_max, which has no seam at +-180 deg for tanh policies;
+    'disc': the square mapped onto the disc of radius r_max (elliptical grid mapping), so that full
+    speed needs only one saturated component and every heading stays reachable (see README)."""
     wind_coupling: Literal["kinematic", "drag"] = "kinematic"
     """'kinematic': p += move + wind*dt (the paper); 'drag': velocity relaxes to command + wind."""
     mass: float = bounded(2.5, gt=0.0, le=1000.0)

@@ -50,6 +50,7 @@ def test_run_settings_name_what_differs_from_the_preset():
                                env__reward__midpoint=10.0, env__uavs__action_mapping="disc")
     assert run_settings(varied).endswith("actions disc, reward sigmoid (slope 0.1, midpoint 10), 3-step returns")
     assert "n_steps 256, batch 512" in run_settings(make_train_config("quick", run__algo="ppo"))
+    assert run_settings(make_train_config("quick", run__torch_threads=2)).endswith(", 2 torch threads")
 
 
 def test_seconds_per_call_is_a_median_of_repeats():

@@ -434,6 +434,8 @@ def run_settings(config: Any) -> str:
         settings += f" (slope {reward.slope:g}, midpoint {reward.midpoint:g})"
     if config.run.algo == "td3" and td3.n_step_returns > 1:
         settings += f", {td3.n_step_returns}-step returns"
+    if config.run.torch_threads > 1:
+        settings += f", {config.run.torch_threads} torch threads"
     return settings
 
 
@@ -452,6 +454,8 @@ TIME_TO_TARGET_RUNS: dict[str, dict[str, Any]] = {
     "TD3 shared, 2x256, UTD 0.125, gentle sigmoid": {"run__algo": "td3", "run__mode": "shared",
                                                      "td3__hidden_layers": 2, "td3__update_to_data": 0.125,
                                                      **GENTLE_SIGMOID},
+    "TD3 centralized, disc actions, gentle sigmoid, alone with 2 threads": {
+        "run__algo": "td3", "env__uavs__action_mapping": "disc", **GENTLE_SIGMOID, "run__torch_threads": 2},
     "PPO centralized (quick preset)": {"run__algo": "ppo"},
 }
 """The settings measured for time-to-target: the quick preset and the best variants found."""
@@ -487,13 +491,22 @@ def run_time_to_target(out: str | os.PathLike = "BENCHMARKS.md", workdir: str | 
     torch.set_num_threads(1)  # as in the workers, so the machine line below says what ran
     runs = TIME_TO_TARGET_RUNS if runs is None else runs
     workdir = Path(workdir)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_time_to_target_worker, label, overrides, str(workdir / _slug(label)), limit_minutes,
-                               preset) for label, overrides in runs.items()]
-        rows = [f.result() for f in futures]
+    # A run with more than one torch thread needs the machine to itself, so it runs after the others.
+    single = {label: o for label, o in runs.items() if o.get("run__torch_threads", 1) == 1}
+    alone = {label: o for label, o in runs.items() if label not in single}
+    results: dict[str, dict] = {}
+    for group, group_workers in ((single, workers), (alone, 1)):
+        if not group:
+            continue
+        with ProcessPoolExecutor(max_workers=group_workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {label: pool.submit(_time_to_target_worker, label, overrides, str(workdir / _slug(label)),
+                                          limit_minutes, preset) for label, overrides in group.items()}
+            results.update((label, future.result()) for label, future in futures.items())
+    rows = [results[label] for label in runs]
     body = "\n\n".join([
         f"Machine: {machine_description()}",
-        f"{workers} runs at a time, one core and one torch thread each; evaluation every 40 episodes on eval-a "
+        f"{workers} runs at a time, one core and one torch thread each (a run with more threads alone, "
+        "after the others); evaluation every 40 episodes on eval-a "
         "and eval-b (2 episodes each, the fixed evaluation seed); target: 95% of hover_oracle's R_fair on both. "
         f"Paper: TD3 reaches about 22 after about 1e4 episodes (2.56M steps).",
         markdown_table(rows),

@@ -492,7 +492,9 @@ def run_time_to_target(out: str | os.PathLike = "BENCHMARKS.md", workdir: str | 
     runs = TIME_TO_TARGET_RUNS if runs is None else runs
     workdir = Path(workdir)
     # A run with more than one torch thread needs the machine to itself, so it runs after the others.
-    single = {label: o for label, o in runs.items() if o.get("run__torch_threads", 1) == 1}
+    from uav_marl.train.config import make_train_config
+
+    single = {label: o for label, o in runs.items() if make_train_config(preset, **o).run.torch_threads == 1}
     alone = {label: o for label, o in runs.items() if label not in single}
     results: dict[str, dict] = {}
     for group, group_workers in ((single, workers), (alone, 1)):

@@ -145,8 +145,9 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         if not self.agents:
             raise RuntimeError("step() called with no live agents: the episode has ended or reset() "
                                "was never called; call reset()")
+        stacked = self.stack_actions(actions)
         try:
-            step = self.world.step(self.stack_actions(actions))
+            step = self.world.step(stacked)
         except ValueError as err:  # the World refused the actions (and changed nothing): name the agent
             self._raise_bad_action(actions, err)
         self.last_step = step

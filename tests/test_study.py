@@ -1,0 +1,310 @@
+"""The study engine: specs, the CLI end to end on Ray Tune, kill-and-resume, a separate Ray
+head with --address, and the statistics against hand computations."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from uav_marl.config import ConfigError
+from uav_marl.study import stats
+from uav_marl.study.spec import STUDY_PRESETS, load_spec, spec_from_dict
+from uav_marl.train.config import train_config_to_dict
+from uav_marl.train.rundir import RunDir
+from uav_marl.train.runner import Trainer
+
+CLI = [sys.executable, "-m", "uav_marl.cli"]
+REPORT_PNGS = ("final_scores", "sample_efficiency", "per_seed_curves", "wind_resilience", "performance_profile",
+               "time_to_target")
+
+
+def tiny_spec(**changes) -> dict:
+    """Two arms x two seeds on the smoke preset."""
+    spec = {"name": "tiny", "train_preset": "smoke", "seeds": [0, 1],
+            "arms": {"td3": {"run": {"algo": "td3"}}, "ppo": {"run": {"algo": "ppo"}}}, "compare": [["td3", "ppo"]]}
+    spec.update(changes)
+    return spec
+
+
+def write_spec(path: Path, spec: dict) -> Path:
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    return path
+
+
+def metrics_without_wall_clock(run: RunDir, kind: str) -> pd.DataFrame:
+    return pd.read_csv(run.metrics_csv(kind)).drop(columns="wall_seconds")
+
+
+# --- specs ---------------------------------------------------------------------------------------
+
+
+def test_presets_resolve_to_the_grid_they_promise():
+    comparison = load_spec("comparison")
+    trials = comparison.trials()
+    assert len(trials) == 4 * 5 and set(comparison.seeds) == {0, 1, 2, 3, 4}
+    assert [t.arm for t in trials[:4]] == list(comparison.arms)  # seed by seed: a partial study has every arm
+    by_arm = {t.arm: t.config for t in trials if t.seed == 0}
+    central, shared = by_arm["td3_centralized"], by_arm["td3_shared"]
+    # Equal gradient updates per episode: the shared arm's update ratio is divided by the UAV count.
+    assert central.td3.update_to_data == pytest.approx(shared.td3.update_to_data * 3)
+    assert by_arm["ppo_shared"].ppo.batch_size == 3 * by_arm["ppo_centralized"].ppo.batch_size
+    assert {c.run.episodes for c in by_arm.values()} == {960}
+    assert load_spec("paper").trials()[0].config.run.episodes == 46_000
+    assert all(t.config.run.seed == t.seed and not t.config.run.progress for t in trials)
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    (tiny_spec(arms={}), "grid is empty"),
+    (tiny_spec(seeds=[]), "grid is empty"),
+    ({**tiny_spec(), "armz": {}}, "did you mean 'arms'"),
+    (tiny_spec(arms={"a": {"td3": {"learnin_rate": 1e-3}}}, compare=[]), "did you mean 'learning_rate'"),
+    (tiny_spec(arms={"a": {"run": {"episodes": 0}}}, compare=[]), "run.episodes"),
+    (tiny_spec(arms={"a": {"rn": {"algo": "td3"}}}, compare=[]), "did you mean 'run'"),
+    (tiny_spec(overrides={"td3": {"batch_sise": 3}}), "did you mean 'batch_size'"),
+    (tiny_spec(compare=[["td3", "sac"]]), "unknown arm 'sac'"),
+    (tiny_spec(compare=[["td3", "td3"]]), "with itself"),
+    (tiny_spec(seeds=[0, 0]), "twice"),
+    (tiny_spec(seeds=[-1]), "seeds"),
+    (tiny_spec(name="a b"), "name"),
+    (tiny_spec(train_preset="nope"), "preset"),
+])
+def test_bad_specs_are_clear_errors(spec, message):
+    with pytest.raises(ConfigError, match=message):
+        spec_from_dict(spec)
+
+
+def test_a_duplicate_arm_in_a_spec_file_is_an_error(tmp_path):
+    text = yaml.safe_dump(tiny_spec(), sort_keys=False)
+    path = tmp_path / "dup.yaml"
+    path.write_text(text + "\n".join(["arms:", "  td3: {}"]) + "\n")
+    with pytest.raises(ConfigError, match="given twice"):
+        load_spec(path)
+    (tmp_path / "dup.json").write_text('{"arms": {"a": {}, "a": {}}}')
+    with pytest.raises(ConfigError, match="given twice"):
+        load_spec(tmp_path / "dup.json")
+    (tmp_path / "empty.yaml").write_text("")
+    with pytest.raises(ConfigError, match="empty"):
+        load_spec(tmp_path / "empty.yaml")
+    with pytest.raises(ConfigError, match="neither a preset"):
+        load_spec("no-such-study")
+
+
+def test_study_without_ray_says_how_to_install():
+    code = ("import sys; sys.modules['ray'] = None\n"
+            "import uav_marl; env = uav_marl.parallel_env(); env.reset(seed=0)\n"
+            "from uav_marl.cli import main; raise SystemExit(main(['study', 'run', 'smoke']))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "pip install 'uav-marl[study]'" in result.stderr
+
+
+# --- statistics ----------------------------------------------------------------------------------
+
+
+def hand_iqm(values: np.ndarray) -> float:
+    """Mean of the middle half of the sorted values (here 8 of 16: a multiple of 4)."""
+    ordered = np.sort(values.ravel())
+    quarter = len(ordered) // 4
+    return float(ordered[quarter:len(ordered) - quarter].mean())
+
+
+def hand_probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """Per task: (pairs with x > y + half the ties) / all pairs; then the mean over tasks."""
+    per_task = []
+    for task in range(x.shape[1]):
+        wins = sum((a > b) + 0.5 * (a == b) for a in x[:, task] for b in y[:, task])
+        per_task.append(wins / (len(x) * len(y)))
+    return float(np.mean(per_task))
+
+
+def test_rliable_aggregates_match_hand_computations():
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(20, 2, (8, 2)), rng.normal(19, 2, (6, 2))
+    y[0, 0] = x[0, 0]  # a tie, counted as half
+    estimates = stats.aggregate_intervals({"x": x, "y": y})
+    assert estimates["x"]["iqm"] == pytest.approx(hand_iqm(x))
+    assert estimates["x"]["mean"] == pytest.approx(x.mean())
+    for arm in ("x", "y"):
+        for name in ("iqm", "mean"):
+            assert estimates[arm][f"{name}_low"] < estimates[arm][name] < estimates[arm][f"{name}_high"]
+    p, low, high = stats.probability_of_improvement(x, y)
+    assert p == pytest.approx(hand_probability_of_improvement(x, y))
+    assert 0.0 <= low <= p <= high <= 1.0
+    assert stats.probability_of_improvement(x + 100, y)[0] == 1.0
+    assert stats.aggregate_intervals({"x": x})["x"] == estimates["x"]  # fixed random state
+    ratio, low, high = stats.std_ratio(x, y)
+    assert ratio == pytest.approx(np.std(x.mean(1), ddof=1) / np.std(y.mean(1), ddof=1))
+    assert stats.verdict(0.6, 0.9, 0.5) == "holds" and stats.verdict(0.1, 0.4, 0.5) == "does not hold"
+    assert stats.verdict(0.4, 0.6, 0.5).startswith("inconclusive")
+    assert stats.verdict(0.2, 0.8, 1.0, higher_holds=False) == "holds"
+    curves = stats.iqm_curves({"x": np.stack([x, x + 1], axis=-1)})["x"]
+    assert curves.shape == (3, 2) and curves[0] == pytest.approx([hand_iqm(x), hand_iqm(x) + 1])
+
+
+def test_time_to_target_is_the_first_point_where_every_scenario_reaches_it():
+    points = np.array([10.0, 20.0, 30.0, 40.0])
+    values = np.array([[1.0, 5.0], [9.0, 5.0], [9.0, 9.0], [1.0, 1.0]])
+    assert stats.first_reaching(points, values, np.array([8.0, 8.0])) == 30.0
+    assert stats.first_reaching(points, values, np.array([10.0, 1.0])) == float("inf")
+
+
+# --- the engine end to end -----------------------------------------------------------------------
+
+
+def run_cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    result = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+@pytest.mark.slow
+def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path):
+    spec_file = write_spec(tmp_path / "tiny.yaml", tiny_spec())
+    study = tmp_path / "study"
+    run_cli("study", "run", str(spec_file), "--out", str(study), "--max-concurrent", "2")
+    spec = load_spec(spec_file)
+    for trial in spec.trials():
+        run = RunDir(trial.run_dir(study))
+        assert run.path == study / "trials" / trial.arm / f"seed_{trial.seed}"
+        manifest = run.manifest()
+        assert manifest["finished"] and manifest["created"]
+        assert run.config().run.seed == trial.seed
+        assert run.config() == trial.config
+    # A trial equals `uav-marl train` with the same resolved settings, bit for bit (bar wall-clock).
+    trial = spec.trials()[0]
+    plain = RunDir(Trainer(trial.config, tmp_path / "plain").train())
+    for kind in ("train", "eval"):
+        pd.testing.assert_frame_equal(metrics_without_wall_clock(RunDir(trial.run_dir(study)), kind),
+                                      metrics_without_wall_clock(plain, kind))
+    run_cli("study", "report", str(study), "--episodes", "2")
+    report = study / "report"
+    scores = pd.read_csv(report / "scores.csv")
+    assert {"arm", "seed", "scenario", "r_fair", "reward"} <= set(scores.columns)
+    assert len(scores) == 4 * 2 and set(scores["scenario"]) == {"eval-a", "eval-b"}
+    curves = pd.read_csv(report / "curves.csv")
+    assert set(curves.groupby(["arm", "seed"]).size().index) == {(a, s) for a in ("td3", "ppo") for s in (0, 1)}
+    for name in REPORT_PNGS:
+        assert (report / f"{name}.png").stat().st_size > 1000
+    text = (report / "report.md").read_text()
+    assert "probability of improvement" in text.lower() and "paper's claims" in text
+    # The cached final evaluation is reused for the same K.
+    info = json.loads((RunDir(trial.run_dir(study)).final_eval_dir / "info.json").read_text())
+    assert info["episodes"] == 2
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _kill_tree(pid: int) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(pid, signal.SIGKILL)
+
+
+@pytest.mark.slow
+def test_killed_study_resumes_without_retraining_or_duplicating(tmp_path):
+    spec = tiny_spec(seeds=[0, 1], overrides={"run": {"episodes": 24, "eval_every_episodes": 4,
+                                                      "checkpoint_every_episodes": 4}})
+    spec_file = write_spec(tmp_path / "kill.yaml", spec)
+    study = tmp_path / "study"
+    driver = subprocess.Popen([*CLI, "study", "run", str(spec_file), "--out", str(study), "--max-concurrent", "1"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    trials = load_spec(spec_file).trials()
+    runs = [RunDir(t.run_dir(study)) for t in trials]
+    try:
+        deadline = time.monotonic() + 400
+        # Kill once one trial has finished and the next has written a checkpoint of its own.
+        while not (any((r.final_eval_dir / "info.json").exists() for r in runs)
+                   and any(r.is_run() and not r.finished() and r.manifest()["checkpoints"] for r in runs)):
+            assert driver.poll() is None and time.monotonic() < deadline, "the study ended before it could be killed"
+            time.sleep(0.2)
+    finally:
+        _kill_tree(driver.pid)
+        driver.wait()
+    done = [r for r in runs if (r.final_eval_dir / "info.json").exists()]
+    before = {r.path: (r.manifest()["final_model"]["sha256"], r.train_csv.stat().st_mtime_ns) for r in done}
+    run_cli("study", "resume", str(study))
+    for run in done:  # finished trials are kept as they were
+        assert (run.manifest()["final_model"]["sha256"], run.train_csv.stat().st_mtime_ns) == before[run.path]
+    for run in runs:
+        assert run.finished()
+        train = pd.read_csv(run.train_csv)
+        assert train["episode"].is_unique and len(train) == 24
+        assert not pd.read_csv(run.eval_csv).duplicated(["episode", "scenario", "eval_episode"]).any()
+    # The interrupted trial resumed exactly: equal to an uninterrupted run.
+    interrupted = next(r for t, r in zip(trials, runs, strict=True) if r.path not in before)
+    trial = trials[runs.index(interrupted)]
+    plain = RunDir(Trainer(trial.config, tmp_path / "plain").train())
+    for kind in ("train", "eval"):
+        pd.testing.assert_frame_equal(metrics_without_wall_clock(interrupted, kind),
+                                      metrics_without_wall_clock(plain, kind))
+
+
+@pytest.mark.slow
+def test_study_joins_a_separate_ray_head_with_address(tmp_path):
+    port = _free_port()
+    temp_dir = Path(f"/tmp/ray-{uuid.uuid4().hex[:8]}")  # short: Ray's socket paths must fit 107 bytes
+    ray_bin = Path(sys.executable).with_name("ray")
+    start = subprocess.run([str(ray_bin), "start", "--head", f"--port={port}", "--num-cpus=2",
+                            "--include-dashboard=false", f"--temp-dir={temp_dir}", "--disable-usage-stats"],
+                           capture_output=True, text=True, timeout=180)
+    assert start.returncode == 0, start.stderr[-2000:]
+    try:
+        spec_file = write_spec(tmp_path / "cluster.yaml", tiny_spec(seeds=[0]))
+        storage = tmp_path / "storage"
+        missing_storage = subprocess.run([*CLI, "study", "run", str(spec_file), "--out", str(tmp_path / "x"),
+                                          "--address", f"127.0.0.1:{port}"], capture_output=True, text=True,
+                                         timeout=60)
+        assert missing_storage.returncode == 2 and "--storage" in missing_storage.stderr
+        clustered = tmp_path / "clustered"
+        run_cli("study", "run", str(spec_file), "--out", str(clustered), "--address", f"127.0.0.1:{port}",
+                "--storage", str(storage))
+        assert all(RunDir(t.run_dir(clustered)).finished() for t in load_spec(spec_file).trials())
+        assert (storage / "tune").is_dir()  # Tune's experiment state went to the given storage
+        engine = json.loads((clustered / "engine.json").read_text())
+        assert engine["address"] == f"127.0.0.1:{port}"
+    finally:
+        _stop_ray_head(temp_dir, port)
+
+
+def _stop_ray_head(temp_dir: Path, port: int) -> None:
+    """Kill only the processes of the head started with `temp_dir` on `port`, children included
+    (`ray stop` would also stop every other Ray on this machine)."""
+    import psutil
+
+    def belongs(process: psutil.Process) -> bool:
+        cmdline = " ".join(process.info["cmdline"] or [])
+        return str(temp_dir) in cmdline or f":{port}" in cmdline
+
+    doomed = set()
+    for process in psutil.process_iter(["cmdline"]):
+        with contextlib.suppress(psutil.Error):
+            if belongs(process):
+                doomed |= {process, *process.children(recursive=True)}
+    for process in doomed:
+        with contextlib.suppress(psutil.Error):
+            process.kill()
+    psutil.wait_procs(list(doomed), timeout=10)
+    shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def test_train_config_round_trip_of_every_comparison_arm():
+    for trial in load_spec("comparison").trials()[:4]:
+        assert spec_from_dict({"arms": {"a": train_config_to_dict(trial.config)}}).trials()[0].config == trial.config
+    assert set(STUDY_PRESETS) == {"comparison", "paper", "smoke"}

@@ -1,0 +1,243 @@
+"""The study engine: every trial of a spec as a Ray Tune function trainable around the Trainer.
+
+Each trial trains an ordinary run directory (``DIR/trials/<arm>/seed_<k>/``) with the same
+Trainer as ``uav-marl train``; the Trainer's `stop` hook reports to Tune at every evaluation,
+with a small checkpoint that points at the run directory (the run directory holds the real,
+checksummed checkpoints, so nothing large is copied into Tune's storage). A retried or restored
+trial resumes its run directory exactly, as ``train --resume`` does; a finished one is not
+trained again. After training, a trial runs its final evaluation (cached in the trial).
+
+Study directory::
+
+    study.yaml      the validated spec
+    engine.json     where Tune keeps its experiment (storage, name) for `study resume`
+    trials/<arm>/seed_<k>/   run directories (plus final_eval/ after training)
+    tune/           Tune's experiment state (local storage)
+    report/         written by `uav-marl study report`
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import logging
+import os
+import shutil
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from uav_marl.config import ConfigError, atomic_write_text, write_mapping
+from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation, info_file
+from uav_marl.study.spec import StudySpec, load_spec, read_spec_file, spec_from_dict
+from uav_marl.train.config import train_config_from_dict, train_config_to_dict
+from uav_marl.train.rundir import RunDir
+from uav_marl.train.runner import Trainer
+
+try:
+    import ray
+    from ray import tune
+except ImportError:  # the study extra is optional; `require_study_extra` says how to install it
+    ray = tune = None
+
+INSTALL_HINT = "the study engine needs Ray Tune and rliable: pip install 'uav-marl[study]'"
+EXPERIMENT = "tune"
+log = logging.getLogger(__name__)
+
+
+def require_study_extra() -> None:
+    """Raise a one-line error naming the extra to install if Ray Tune or rliable is missing."""
+    if tune is None or importlib.util.find_spec("rliable") is None:
+        raise ConfigError(INSTALL_HINT)
+
+
+def _eval_metrics(state: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    by_scenario: dict[str, list[float]] = {}
+    for row in rows:
+        by_scenario.setdefault(row["scenario"], []).append(row["r_fair"])
+    metrics = {f"r_fair_{s.replace('-', '_')}": sum(v) / len(v) for s, v in by_scenario.items()}
+    metrics["r_fair"] = sum(r["r_fair"] for r in rows) / max(1, len(rows))
+    return {"episodes": state["episodes"], "wall_seconds": state["wall_seconds"], **metrics}
+
+
+def _report(metrics: dict[str, Any], run_dir: Path) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        atomic_write_text(Path(folder) / "trial.json", json.dumps({"run_dir": str(run_dir), **metrics}) + "\n")
+        tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(folder))
+
+
+def train_trial(params: dict[str, Any]) -> None:
+    """The Tune trainable: train (or resume) one trial's run directory, then evaluate it."""
+    run = RunDir(params["run_dir"])
+    config = train_config_from_dict(params["config"])
+
+    def hook(state: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
+        _report(_eval_metrics(state, rows), run.path)
+        return False
+
+    if run.exists() and not (run.is_run() and (run.manifest().get("checkpoints") or run.finished())):
+        # Died before its first checkpoint: nothing to resume, and a fresh start is the same run.
+        shutil.rmtree(run.path)
+    if run.is_run():
+        Trainer.resume(run.path).train(resume=True, stop=hook)
+    else:
+        Trainer(config, run.path, command=f"uav-marl study (trial {params['arm']}/seed_{params['seed']})").train(
+            stop=hook)
+    final_evaluation(run.path, episodes=params.get("final_episodes", FINAL_EPISODES))
+    tune.report({"done": True, **run.manifest().get("progress", {})})
+
+
+class StudyProgress:
+    """One progress bar for the whole study, fed by polling the trials' run directories (so it
+    works the same for a fresh and a restored experiment): episodes over all trials, trials
+    done and running."""
+
+    def __init__(self, run_dirs: list[Path], episodes: list[int], interval: float = 2.0) -> None:
+        self.runs, self.episodes, self.interval = [RunDir(p) for p in run_dirs], episodes, interval
+        self.bar = tqdm(total=sum(episodes), unit="episode", desc="study", dynamic_ncols=True)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+
+    def __enter__(self) -> StudyProgress:
+        self.refresh()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.refresh()
+        self.bar.close()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(self.interval):
+            self.refresh()
+
+    def refresh(self) -> None:
+        done = running = episodes = 0
+        for run, total in zip(self.runs, self.episodes, strict=True):
+            if info_file(run).exists():
+                done, episodes = done + 1, episodes + total
+            elif run.exists():
+                running += 1
+                episodes += min(total, run.train_rows())
+        self.bar.n = episodes
+        self.bar.set_postfix_str(f"trials done {done}/{len(self.runs)}, running {running}", refresh=False)
+        self.bar.refresh()
+
+
+def _init_ray(address: str | None, max_concurrent: int) -> None:
+    # Tune warns when checkpoints come faster than every 5 s; ours are pointers, cheap to sync.
+    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
+    if ray.is_initialized():
+        return
+    # "local" starts a private Ray even if a `ray start` cluster runs on this machine.
+    kwargs = {"address": address} if address else {"address": "local", "num_cpus": max_concurrent}
+    ray.init(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
+             configure_logging=False, **kwargs)
+
+
+def _tuner_args(storage: str, name: str, max_concurrent: int) -> dict[str, Any]:
+    run_config = tune.RunConfig(
+        name=name, storage_path=storage, verbose=0,
+        failure_config=tune.FailureConfig(max_failures=2),
+        checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+    )
+    return {"run_config": run_config,
+            "tune_config": tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=False,
+                                           trial_dirname_creator=_trial_dirname)}
+
+
+def _trial_dirname(trial: Any) -> str:
+    params = trial.config["trial"]
+    return f"{params['arm']}-seed_{params['seed']}"
+
+
+def _param_space(spec: StudySpec, study_dir: Path) -> dict[str, Any]:
+    grid = [{"arm": t.arm, "seed": t.seed, "run_dir": str(t.run_dir(study_dir).resolve()),
+             "config": train_config_to_dict(t.config)} for t in spec.trials()]
+    return {"trial": tune.grid_search(grid)}
+
+
+def study_trial(params: dict[str, Any]) -> None:
+    """Tune's grid puts each trial's parameters under "trial"."""
+    train_trial(params["trial"])
+
+
+def _trainable() -> Any:
+    return tune.with_resources(study_trial, {"cpu": 1})  # one CPU (and one torch thread) per trial
+
+
+def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool) -> Path:
+    trials = spec.trials()
+    if show_progress:
+        with StudyProgress([t.run_dir(study_dir) for t in trials], [t.config.run.episodes for t in trials]):
+            results = tuner.fit()
+    else:
+        results = tuner.fit()
+    failed = [r for r in results if r.error is not None]
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {len(trials)} trials failed; first error: {failed[0].error}")
+    return study_dir
+
+
+def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None = None, address: str | None = None,
+              storage: str | None = None, max_concurrent: int | None = None, progress: bool = True) -> Path:
+    """Run every trial of `spec` into `out` (default ``studies/<name>``); returns the study directory.
+
+    Args:
+        spec: a StudySpec, a preset name or a YAML/JSON spec file.
+        out: the study directory; it must be new or hold the same spec (then it is resumed).
+        address: an existing Ray cluster to join (``ray start --head`` prints it); default: a
+            private local Ray on this machine.
+        storage: Tune's storage (a shared path or bucket URI); required with `address`, as Ray
+            needs storage that every node sees. The study directory must then be shared too.
+        max_concurrent: trials at once (default: the CPU count here, or the cluster's CPUs).
+        progress: show the study's progress bar.
+    """
+    require_study_extra()
+    spec = spec if isinstance(spec, StudySpec) else load_spec(spec)
+    study_dir = Path(out or Path("studies") / spec.name).resolve()
+    if address and not storage:
+        raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
+                          "(Ray needs shared storage across nodes since 2.7)")
+    if (study_dir / "engine.json").exists():
+        return resume_study(study_dir, max_concurrent=max_concurrent, progress=progress, address=address)
+    if (study_dir / "study.yaml").exists():
+        raise FileExistsError(f"{study_dir} holds a study that never started; remove it or choose another --out")
+    if study_dir.exists() and any(study_dir.iterdir()):
+        raise FileExistsError(f"{study_dir} is not empty and holds no study; choose another --out")
+    study_dir.mkdir(parents=True, exist_ok=True)
+    write_mapping(spec.to_dict(), study_dir / "study.yaml")
+    storage_path = storage or str(study_dir)
+    concurrency = max_concurrent or os.cpu_count() or 1
+    _init_ray(address, concurrency)
+    atomic_write_text(study_dir / "engine.json", json.dumps(
+        {"storage": storage_path, "experiment": EXPERIMENT, "address": address}, indent=2) + "\n")
+    tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
+                       **_tuner_args(storage_path, EXPERIMENT, concurrency))
+    return _run(spec, study_dir, tuner, progress)
+
+
+def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,
+                 address: str | None = None) -> Path:
+    """Continue an interrupted study: finished trials stay, interrupted ones resume exactly."""
+    require_study_extra()
+    study_dir = Path(study_dir).resolve()
+    if not (study_dir / "engine.json").is_file():
+        raise ConfigError(f"{study_dir}: not a study directory (no engine.json); start one with `uav-marl study run`")
+    engine = json.loads((study_dir / "engine.json").read_text())
+    spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
+    concurrency = max_concurrent or os.cpu_count() or 1
+    _init_ray(address or engine.get("address"), concurrency)
+    path = f"{engine['storage'].rstrip('/')}/{engine['experiment']}"
+    if tune.Tuner.can_restore(path):
+        tuner = tune.Tuner.restore(path, _trainable(), resume_unfinished=True, resume_errored=True,
+                                   param_space=_param_space(spec, study_dir))
+    else:  # interrupted before Tune saved its first experiment state
+        tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
+                           **_tuner_args(engine["storage"], engine["experiment"], concurrency))
+    return _run(spec, study_dir, tuner, progress)

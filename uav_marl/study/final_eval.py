@@ -1,0 +1,80 @@
+"""The final evaluation of a trial, cached in its run directory.
+
+``final_eval/`` holds ``episodes.csv`` (K episodes per evaluation scenario on the fixed
+evaluation seed), ``sweep.csv`` (the wind-speed sweep) and ``info.json`` (K, the model's
+checksum, and the budget the run spent: episodes, environment steps, gradient updates,
+wall-clock). A cache whose K or model checksum differ is recomputed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from uav_marl.config import EVAL_SCENARIOS, atomic_write_text
+from uav_marl.evaluation import EVAL_SEED, evaluate, wind_sweep, write_frame
+from uav_marl.train.config import TrainConfig
+from uav_marl.train.policy import TrainedPolicy
+from uav_marl.train.rundir import RunDir
+from uav_marl.train.runner import load_run_model
+
+FINAL_EPISODES = 10
+"""Episodes per scenario of the final evaluation (the report's --episodes default)."""
+SWEEP_SPEEDS = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
+"""Mean wind speeds (m/s) of the sweep."""
+SWEEP_EPISODES = 3
+"""Episodes per (speed, scenario) of the sweep."""
+
+
+def info_file(run: RunDir) -> Path:
+    """final_eval/info.json: present once the final evaluation is complete (written last)."""
+    return run.final_eval_dir / "info.json"
+
+
+def episodes_file(run: RunDir) -> Path:
+    return run.final_eval_dir / "episodes.csv"
+
+
+def sweep_file(run: RunDir) -> Path:
+    return run.final_eval_dir / "sweep.csv"
+
+
+def gradient_steps(model: Any, config: TrainConfig) -> int:
+    """Gradient updates the model made (TD3: critic updates; PPO: minibatch updates)."""
+    if config.run.algo == "td3":
+        return int(model._n_updates)
+    rollout = config.ppo.n_steps * model.n_envs
+    return int(model._n_updates) * math.ceil(rollout / config.ppo.batch_size)
+
+
+def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
+                     sweep_speeds: tuple[float, ...] = SWEEP_SPEEDS,
+                     sweep_episodes: int = SWEEP_EPISODES) -> dict[str, Any]:
+    """Evaluate a finished run's final model (or reuse the cache); returns info.json's content."""
+    run = RunDir(run_dir)
+    manifest = run.manifest()
+    if not manifest.get("finished"):
+        raise RuntimeError(f"{run}: the run has not finished; resume it before its final evaluation")
+    folder = run.final_eval_dir
+    wanted = {"episodes": episodes, "seed": EVAL_SEED, "sweep_speeds": list(sweep_speeds),
+              "sweep_episodes": sweep_episodes, "model_sha256": manifest["final_model"]["sha256"]}
+    info_path = info_file(run)
+    if info_path.exists():
+        info = json.loads(info_path.read_text())
+        if all(info.get(k) == v for k, v in wanted.items()):
+            return info
+    model, config = load_run_model(run.path)
+    policy = TrainedPolicy(model, config.run.mode, config.run.algo)
+    frame = evaluate({"trained": policy}, config.env, EVAL_SCENARIOS, episodes=episodes, seed=EVAL_SEED)
+    sweep = wind_sweep({"trained": policy}, config.env, sweep_speeds, EVAL_SCENARIOS, sweep_episodes, EVAL_SEED)
+    folder.mkdir(exist_ok=True)
+    write_frame(frame.drop(columns="policy"), episodes_file(run))
+    write_frame(sweep.drop(columns="policy"), sweep_file(run))
+    train_rows = run.train_metrics()
+    info = {**wanted, "algo": config.run.algo, "mode": config.run.mode, "train_episodes": len(train_rows),
+            "env_steps": int(model.num_timesteps), "gradient_steps": gradient_steps(model, config),
+            "wall_seconds": float(train_rows["wall_seconds"].iloc[-1]) if len(train_rows) else 0.0}
+    atomic_write_text(info_path, json.dumps(info, indent=2) + "\n")
+    return info

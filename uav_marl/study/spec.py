@@ -1,0 +1,228 @@
+"""Study specifications: arms x seeds of training runs, resolved into ordinary TrainConfigs.
+
+A spec (a YAML/JSON file or a preset name) names a training preset as the base, overrides
+applied to every arm, the arms (name -> nested overrides in the layout of a run's
+config.yaml), the seeds, and the arm pairs the report compares. Every trial is resolved when
+the spec is loaded, so an unknown field fails before anything starts.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from uav_marl.config import ConfigError
+from uav_marl.train.config import (
+    TrainConfig,
+    make_train_config,
+    train_config_from_dict,
+    train_config_to_dict,
+)
+
+SPEC_KEYS = ("name", "train_preset", "seeds", "overrides", "arms", "compare")
+"""The keys of a study spec (all others are refused)."""
+
+def _four_arms(td3_update_to_data: float, ppo_batch_size: int, n_uavs: int = 3) -> dict[str, dict[str, Any]]:
+    """{TD3, PPO} x {centralized, shared} at equal gradient updates per environment episode.
+
+    A shared policy sees one transition per UAV, so at the centralized update-to-data ratio it
+    would make `n_uavs` times the updates (and PPO `n_uavs` times the minibatches); dividing the
+    ratio (and multiplying PPO's minibatch) by the UAV count evens the budgets.
+    """
+    return {
+        "td3_centralized": {"run": {"algo": "td3", "mode": "centralized"}},
+        "td3_shared": {"run": {"algo": "td3", "mode": "shared"},
+                       "td3": {"update_to_data": td3_update_to_data / n_uavs}},
+        "ppo_centralized": {"run": {"algo": "ppo", "mode": "centralized"}},
+        "ppo_shared": {"run": {"algo": "ppo", "mode": "shared"}, "ppo": {"batch_size": ppo_batch_size * n_uavs}},
+    }
+
+
+_COMPARE_4 = [["td3_centralized", "ppo_centralized"], ["td3_shared", "ppo_shared"],
+              ["td3_centralized", "td3_shared"], ["ppo_centralized", "ppo_shared"]]
+
+STUDY_PRESETS: dict[str, dict[str, Any]] = {
+    "comparison": {
+        "name": "comparison", "train_preset": "quick", "seeds": [0, 1, 2, 3, 4],
+        "overrides": {},  # the env's defaults are the paper's, wind included
+        "arms": _four_arms(td3_update_to_data=0.25, ppo_batch_size=512), "compare": _COMPARE_4,
+    },
+    "paper": {
+        "name": "paper", "train_preset": "paper", "seeds": [0, 1, 2, 3, 4],
+        "overrides": {},
+        "arms": _four_arms(td3_update_to_data=1.0, ppo_batch_size=256), "compare": _COMPARE_4,
+    },
+    "smoke": {
+        "name": "smoke", "train_preset": "smoke", "seeds": [0, 1], "overrides": {},
+        "arms": {"td3": {"run": {"algo": "td3"}}, "ppo": {"run": {"algo": "ppo"}}},
+        "compare": [["td3", "ppo"]],
+    },
+}
+"""Studies by name. ``comparison``: {TD3, PPO} x {centralized, shared} on the quick budget and
+the paper's wind, 5 seeds. ``paper``: the same arms at the paper's 46k-episode budget (hours
+per trial on a CPU: launch it on a cluster). ``smoke``: seconds, for tests."""
+
+
+def merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """Nested mappings merged, `extra` winning (both left unchanged)."""
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = merge(out.get(key, {}), value) if isinstance(value, Mapping) else value
+    return out
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One training run of a study: an arm at a seed."""
+
+    arm: str
+    seed: int
+    config: TrainConfig
+
+    @property
+    def key(self) -> str:
+        return f"{self.arm}/seed_{self.seed}"
+
+    def run_dir(self, study_dir: str | os.PathLike) -> Path:
+        """Where the trial's run directory lies inside the study directory."""
+        return Path(study_dir) / "trials" / self.arm / f"seed_{self.seed}"
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A validated study: the grid of arms and seeds and the pairs to compare."""
+
+    name: str
+    train_preset: str
+    seeds: tuple[int, ...]
+    overrides: Mapping[str, Any]
+    arms: Mapping[str, Mapping[str, Any]]
+    compare: tuple[tuple[str, str], ...]
+
+    def arm_config(self, arm: str, seed: int) -> TrainConfig:
+        """The resolved TrainConfig of `arm` at `seed` (progress bars off: the study has one)."""
+        base = train_config_to_dict(make_train_config(self.train_preset))
+        data = merge(merge(base, self.overrides), self.arms[arm])
+        data = merge(data, {"run": {"seed": seed, "progress": False}})
+        try:
+            return train_config_from_dict(data)
+        except ConfigError as err:
+            raise ConfigError(f"study '{self.name}', arm '{arm}': {err}") from err
+
+    def trials(self) -> list[Trial]:
+        """Every (arm, seed), seed by seed (every arm of a seed before the next seed), so that a
+        study stopped part-way has all its arms at fewer seeds."""
+        return [Trial(arm, seed, self.arm_config(arm, seed)) for seed in self.seeds for arm in self.arms]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "train_preset": self.train_preset, "seeds": list(self.seeds),
+                "overrides": dict(self.overrides), "arms": {k: dict(v) for k, v in self.arms.items()},
+                "compare": [list(pair) for pair in self.compare]}
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ConfigError(message)
+
+
+def spec_from_dict(data: Mapping[str, Any], source: str = "spec") -> StudySpec:
+    """Validate a spec mapping and resolve every trial once (so bad fields fail now)."""
+    _require(isinstance(data, Mapping), f"{source}: got {type(data).__name__}; expected a mapping of "
+             f"{', '.join(SPEC_KEYS)}")
+    for key in data:
+        if key not in SPEC_KEYS:
+            close = difflib.get_close_matches(str(key), SPEC_KEYS, n=1)
+            raise ConfigError(f"{source}: unknown key '{key}'" + (f"; did you mean '{close[0]}'?" if close else "")
+                              + f" Valid keys: {', '.join(SPEC_KEYS)}")
+    name = data.get("name", Path(source).stem)
+    _require(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(),
+             f"{source}: name: got {name!r}; allowed: letters, digits, '-' and '_'")
+    preset = data.get("train_preset", "quick")
+    _require(isinstance(preset, str), f"{source}: train_preset: got {preset!r}; allowed: a preset name or a path")
+    seeds = data.get("seeds", [0])
+    _require(isinstance(seeds, Sequence) and not isinstance(seeds, str)
+             and all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**31 for s in seeds),
+             f"{source}: seeds: got {seeds!r}; allowed: a list of integers from 0 to 2**31 - 1")
+    _require(len(set(seeds)) == len(seeds), f"{source}: seeds: {list(seeds)} lists a seed twice")
+    overrides = data.get("overrides") or {}
+    _require(isinstance(overrides, Mapping), f"{source}: overrides: got {overrides!r}; expected a nested mapping")
+    arms = data.get("arms")
+    _require(isinstance(arms, Mapping), f"{source}: arms: got {arms!r}; expected a mapping of arm name -> overrides")
+    for arm, arm_overrides in arms.items():
+        _require(isinstance(arm, str) and arm.replace("-", "").replace("_", "").isalnum(),
+                 f"{source}: arm name {arm!r}; allowed: letters, digits, '-' and '_'")
+        _require(isinstance(arm_overrides, Mapping) or arm_overrides is None,
+                 f"{source}: arms.{arm}: got {arm_overrides!r}; expected a nested mapping")
+    _require(len(arms) > 0 and len(seeds) > 0, f"{source}: the grid is empty ({len(arms)} arms x {len(seeds)} seeds)")
+    compare = data.get("compare") or []
+    pairs = []
+    for pair in compare:
+        _require(isinstance(pair, Sequence) and not isinstance(pair, str) and len(pair) == 2,
+                 f"{source}: compare: got {pair!r}; expected a pair [arm_x, arm_y]")
+        for arm in pair:
+            _require(arm in arms, f"{source}: compare: unknown arm {arm!r}; arms: {', '.join(arms)}")
+        _require(pair[0] != pair[1], f"{source}: compare: {list(pair)} compares an arm with itself")
+        pairs.append((str(pair[0]), str(pair[1])))
+    _require(len(set(pairs)) == len(pairs), f"{source}: compare: a pair is listed twice")
+    spec = StudySpec(name=name, train_preset=preset, seeds=tuple(int(s) for s in seeds), overrides=dict(overrides),
+                     arms={arm: dict(o or {}) for arm, o in arms.items()}, compare=tuple(pairs))
+    spec.trials()  # resolves every config: unknown fields and out-of-range values fail here
+    return spec
+
+
+def load_spec(spec: str | os.PathLike | Mapping[str, Any]) -> StudySpec:
+    """A spec from a preset name, a YAML/JSON file, or a mapping."""
+    if isinstance(spec, Mapping):
+        return spec_from_dict(spec)
+    if isinstance(spec, str) and spec in STUDY_PRESETS:
+        return spec_from_dict(STUDY_PRESETS[spec], source=spec)
+    path = Path(spec)
+    if not path.is_file():
+        raise ConfigError(f"study spec: {spec!r} is neither a preset ({', '.join(STUDY_PRESETS)}) nor a file")
+    return spec_from_dict(read_spec_file(path), source=str(path))
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A YAML loader that refuses a key given twice in one mapping (YAML keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        keys = [self.construct_object(key, deep=deep) for key, _ in node.value]
+        twice = sorted({str(k) for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ConfigError(f"line {node.start_mark.line + 1}: {', '.join(twice)} given twice (duplicate arm or key)")
+        return super().construct_mapping(node, deep=deep)
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    keys = [k for k, _ in pairs]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ConfigError(f"{', '.join(twice)} given twice (duplicate arm or key)")
+    return dict(pairs)
+
+
+def read_spec_file(path: str | os.PathLike) -> dict[str, Any]:
+    """A spec file as a mapping; unlike a plain YAML load, a key given twice is an error."""
+    path = Path(path)
+    if path.suffix not in (".yaml", ".yml", ".json"):
+        raise ConfigError(f"{path}: unknown spec file type '{path.suffix}'; allowed: .yaml, .yml, .json")
+    try:
+        text = path.read_text()
+        data = json.loads(text, object_pairs_hook=_unique_pairs) if path.suffix == ".json" \
+            else yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass: no code runs
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err
+    except (json.JSONDecodeError, yaml.YAMLError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: not a valid spec file: {err}") from err
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read the spec file: {err.strerror}") from err
+    if data is None:
+        raise ConfigError(f"{path}: the spec file is empty; it needs at least 'arms'")
+    return data

@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,study]"
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,study,rllib]"
 	touch $(STAMP)
 
 demo: $(STAMP)  ## train TD3 and PPO (quick preset), evaluate against the controllers, write the report

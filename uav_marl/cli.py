@@ -226,6 +226,67 @@ def _animate(argv: Sequence[str]) -> int:
     return 0
 
 
+@dataclass
+class StudyRunCommand:
+    """Run a study (arms x seeds of training runs) on Ray Tune; a directory holding the same study is resumed."""
+
+    spec: tyro.conf.Positional[str]
+    """A study preset (comparison, paper, smoke) or a YAML/JSON spec file."""
+    out: Path | None = None
+    """Study directory (default: studies/<name>); keep long studies outside a checkout."""
+    address: str | None = None
+    """Join this Ray cluster (e.g. 10.0.0.1:6379) instead of starting a local Ray."""
+    storage: str | None = None
+    """Tune storage every node sees (shared path or bucket URI); required with --address."""
+    max_concurrent: int | None = None
+    """Trials at once (default: the CPU count)."""
+
+
+@dataclass
+class StudyResumeCommand:
+    """Continue an interrupted study: finished trials are kept, interrupted ones resume exactly."""
+
+    dir: tyro.conf.Positional[Path]
+    """The study directory."""
+    max_concurrent: int | None = None
+    """Trials at once (default: the CPU count)."""
+
+
+@dataclass
+class StudyReportCommand:
+    """Write DIR/report/: report.md, scores.csv, curves.csv and figures (rliable intervals)."""
+
+    dir: tyro.conf.Positional[Path]
+    """The study directory."""
+    episodes: int = 10
+    """Final-evaluation episodes per trial and scenario (cached in each trial)."""
+
+
+STUDY_COMMANDS = {"run": StudyRunCommand, "resume": StudyResumeCommand, "report": StudyReportCommand}
+
+
+def _study(argv: Sequence[str]) -> int:
+    if not argv or argv[0] not in STUDY_COMMANDS:
+        lines = [f"  {name:<8} {(cls.__doc__ or '').strip()}" for name, cls in STUDY_COMMANDS.items()]
+        print("usage: uav-marl study COMMAND [options]\n\ncommands:\n" + "\n".join(lines))
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    from uav_marl.study.engine import require_study_extra
+
+    require_study_extra()
+    from uav_marl.study.engine import resume_study, run_study
+    from uav_marl.study.report import write_study_report
+
+    name, rest = argv[0], argv[1:]
+    command = tyro.cli(STUDY_COMMANDS[name], args=rest, prog=f"uav-marl study {name}")
+    if isinstance(command, StudyRunCommand):
+        print(run_study(command.spec, command.out, command.address, command.storage, command.max_concurrent))
+    elif isinstance(command, StudyResumeCommand):
+        print(resume_study(command.dir, command.max_concurrent))
+    else:
+        print(write_study_report(command.dir, episodes=command.episodes))
+    return 0
+
+
 COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "demo": (_demo, DemoCommand.__doc__ or ""),
     "train": (_train, TrainCommand.__doc__ or ""),
@@ -233,6 +294,7 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "report": (_report, ReportCommand.__doc__ or ""),
     "animate": (_animate, AnimateCommand.__doc__ or ""),
     "bench": (_bench, BenchCommand.__doc__ or ""),
+    "study": (_study, "Studies on Ray Tune: run SPEC | resume DIR | report DIR (seeds, rliable intervals)"),
 }
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import scipy.stats
 
 from uav_marl.config import (
     EVAL_SCENARIOS,
@@ -123,15 +124,16 @@ def evaluate(policies: Mapping[str, Policy], config: EnvConfig, scenarios: Seque
 
 def bootstrap_interval(values: np.ndarray, confidence: float = 0.95, resamples: int = 2000,
                        seed: int = 0) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the mean of `values`."""
+    """Percentile-bootstrap interval of the mean of `values` (scipy.stats.bootstrap).
+
+    A single value, or values that are all equal, give the degenerate interval (v, v).
+    """
     values = np.asarray(values, dtype=np.float64)
-    if len(values) < 2:
+    if len(values) < 2 or np.all(values == values[0]):
         return float(values.mean()), float(values.mean())
-    rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [alpha, 1.0 - alpha])
-    return float(min(low, values.mean())), float(max(high, values.mean()))
+    result = scipy.stats.bootstrap((values,), np.mean, confidence_level=confidence, n_resamples=resamples,
+                                   method="percentile", vectorized=True, rng=np.random.default_rng(seed))
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 def summarize(episodes: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS,

@@ -129,15 +129,17 @@ class StudyProgress:
         self.bar.refresh()
 
 
-def _init_ray(address: str | None, max_concurrent: int) -> None:
+def _init_ray(address: str | None, max_concurrent: int) -> bool:
+    """Start (or join) Ray unless this process already did; True if this call connected."""
     # Tune warns when checkpoints come faster than every 5 s; ours are pointers, cheap to sync.
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if ray.is_initialized():
-        return
+        return False
     # "local" starts a private Ray even if a `ray start` cluster runs on this machine.
     kwargs = {"address": address} if address else {"address": "local", "num_cpus": max_concurrent}
     ray.init(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
              configure_logging=False, **kwargs)
+    return True
 
 
 def _tuner_args(storage: str, name: str, max_concurrent: int) -> dict[str, Any]:
@@ -171,13 +173,17 @@ def _trainable() -> Any:
     return tune.with_resources(study_trial, {"cpu": 1})  # one CPU (and one torch thread) per trial
 
 
-def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool) -> Path:
+def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool, connected: bool) -> Path:
     trials = spec.trials()
-    if show_progress:
-        with StudyProgress([t.run_dir(study_dir) for t in trials], [t.config.run.episodes for t in trials]):
+    try:
+        if show_progress:
+            with StudyProgress([t.run_dir(study_dir) for t in trials], [t.config.run.episodes for t in trials]):
+                results = tuner.fit()
+        else:
             results = tuner.fit()
-    else:
-        results = tuner.fit()
+    finally:
+        if connected:  # a Ray this call started (or joined) is let go again
+            ray.shutdown()
     failed = [r for r in results if r.error is not None]
     if failed:
         raise RuntimeError(f"{len(failed)} of {len(trials)} trials failed; first error: {failed[0].error}")
@@ -205,6 +211,10 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
                           "(Ray needs shared storage across nodes since 2.7)")
     if (study_dir / "engine.json").exists():
+        stored = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
+        if stored.to_dict() != spec.to_dict():
+            raise FileExistsError(f"{study_dir} holds another study ('{stored.name}'); choose another --out, or "
+                                  f"continue that one with `uav-marl study resume {study_dir}`")
         return resume_study(study_dir, max_concurrent=max_concurrent, progress=progress, address=address)
     if (study_dir / "study.yaml").exists():
         raise FileExistsError(f"{study_dir} holds a study that never started; remove it or choose another --out")
@@ -214,12 +224,12 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
     write_mapping(spec.to_dict(), study_dir / "study.yaml")
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
-    _init_ray(address, concurrency)
+    connected = _init_ray(address, concurrency)
     atomic_write_text(study_dir / "engine.json", json.dumps(
         {"storage": storage_path, "experiment": EXPERIMENT, "address": address}, indent=2) + "\n")
     tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
                        **_tuner_args(storage_path, EXPERIMENT, concurrency))
-    return _run(spec, study_dir, tuner, progress)
+    return _run(spec, study_dir, tuner, progress, connected)
 
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,
@@ -232,7 +242,7 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
     engine = json.loads((study_dir / "engine.json").read_text())
     spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
     concurrency = max_concurrent or os.cpu_count() or 1
-    _init_ray(address or engine.get("address"), concurrency)
+    connected = _init_ray(address or engine.get("address"), concurrency)
     path = f"{engine['storage'].rstrip('/')}/{engine['experiment']}"
     if tune.Tuner.can_restore(path):
         tuner = tune.Tuner.restore(path, _trainable(), resume_unfinished=True, resume_errored=True,
@@ -240,4 +250,4 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
     else:  # interrupted before Tune saved its first experiment state
         tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
                            **_tuner_args(engine["storage"], engine["experiment"], concurrency))
-    return _run(spec, study_dir, tuner, progress)
+    return _run(spec, study_dir, tuner, progress, connected)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,7 @@ def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
         info = json.loads(info_path.read_text())
         if all(info.get(k) == v for k, v in wanted.items()):
             return info
+    started = time.perf_counter()
     model, config = load_run_model(run.path)
     policy = TrainedPolicy(model, config.run.mode, config.run.algo)
     frame = evaluate({"trained": policy}, config.env, EVAL_SCENARIOS, episodes=episodes, seed=EVAL_SEED)
@@ -75,6 +77,7 @@ def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
     train_rows = run.train_metrics()
     info = {**wanted, "algo": config.run.algo, "mode": config.run.mode, "train_episodes": len(train_rows),
             "env_steps": int(model.num_timesteps), "gradient_steps": gradient_steps(model, config),
-            "wall_seconds": float(train_rows["wall_seconds"].iloc[-1]) if len(train_rows) else 0.0}
+            "wall_seconds": float(train_rows["wall_seconds"].iloc[-1]) if len(train_rows) else 0.0,
+            "evaluation_seconds": time.perf_counter() - started}
     atomic_write_text(info_path, json.dumps(info, indent=2) + "\n")
     return info

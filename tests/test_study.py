@@ -308,3 +308,27 @@ def test_train_config_round_trip_of_every_comparison_arm():
     for trial in load_spec("comparison").trials()[:4]:
         assert spec_from_dict({"arms": {"a": train_config_to_dict(trial.config)}}).trials()[0].config == trial.config
     assert set(STUDY_PRESETS) == {"comparison", "paper", "smoke"}
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["study", "run", "no-such-study"], "neither a preset"),
+    (["study", "resume", "."], "not a study directory"),
+    (["study", "report", "."], "not a study directory"),
+    (["study", "frobnicate"], None),
+])
+def test_study_cli_mistakes_are_one_line_errors(args, message, capsys):
+    from uav_marl.cli import main
+
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    if message is not None:
+        assert message in err and len(err.splitlines()) == 1
+
+
+def test_a_bad_spec_file_fails_before_anything_starts(tmp_path, capsys):
+    from uav_marl.cli import main
+
+    spec_file = write_spec(tmp_path / "bad.yaml", tiny_spec(arms={"a": {"td3": {"tua": 0.1}}}, compare=[]))
+    assert main(["study", "run", str(spec_file), "--out", str(tmp_path / "out")]) == 2
+    assert "did you mean 'tau'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from uav_marl.config import EVAL_SCENARIOS, EnvConfig, atomic_write_text, config_to_dict
+from uav_marl.config import EVAL_SCENARIOS, ConfigError, EnvConfig, atomic_write_text, config_to_dict
 from uav_marl.controllers import CONTROLLERS, make_controller
 from uav_marl.evaluation import EVAL_SEED, evaluate, run_episodes, wind_sweep, write_frame
 from uav_marl.render import colour
@@ -79,6 +79,10 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
     from tqdm import tqdm
 
     study_dir = Path(study_dir)
+    if not (study_dir / "study.yaml").is_file():
+        raise ConfigError(f"{study_dir}: not a study directory (no study.yaml); `uav-marl study run` makes one")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError(f"--episodes: got {episodes!r}; allowed: an integer of at least 1")
     spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
     scores, curves, sweeps, budgets, tails, missing = [], [], [], [], [], []
     for trial in tqdm(spec.trials(), desc="final evaluation", unit="trial", disable=not progress):

@@ -47,6 +47,9 @@ PAPER = {"td3_r_fair": 22.0, "ppo_r_fair": 16.0, "band": 1.0}
 """The paper's evaluation R_fair (Fig. 2 d: TD3 about 22, PPO about 16) and the tolerance (+-)
 within which our interval must lie for "near" to hold."""
 FIGURE_SIZE = (8.0, 5.0)
+MIN_SEEDS = 3
+"""Fewest seeds per arm for a verdict; with fewer, bootstrap intervals are degenerate."""
+TOO_FEW = f"inconclusive (fewer than {MIN_SEEDS} seeds)"
 
 
 @dataclass
@@ -196,6 +199,18 @@ def aggregate_table(data: StudyData) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def seeds_of(data: StudyData, arm: str) -> int:
+    return int(data.scores.loc[data.scores["arm"] == arm, "seed"].nunique())
+
+
+def judge(data: StudyData, arms: tuple[str, ...], low: float, high: float, threshold: float,
+          higher_holds: bool = True) -> str:
+    """`stats.verdict`, or inconclusive while any of `arms` has fewer than MIN_SEEDS seeds."""
+    if min(seeds_of(data, arm) for arm in arms) < MIN_SEEDS:
+        return TOO_FEW
+    return stats.verdict(low, high, threshold, higher_holds)
+
+
 def comparisons(data: StudyData) -> pd.DataFrame:
     """Probability of improvement (pooled final R_fair) for every `compare` pair present."""
     rows = []
@@ -203,8 +218,9 @@ def comparisons(data: StudyData) -> pd.DataFrame:
         if x not in data.arms or y not in data.arms:
             continue
         p, low, high = stats.probability_of_improvement(score_matrix(data.scores, x), score_matrix(data.scores, y))
-        better = {"holds": f"{x} better", "does not hold": f"{y} better"}.get(stats.verdict(low, high, 0.5),
-                                                                              "no clear difference")
+        outcome = judge(data, (x, y), low, high, 0.5)
+        better = {"holds": f"{x} better", "does not hold": f"{y} better", TOO_FEW: TOO_FEW}.get(
+            outcome, "no clear difference")
         rows.append({"x": x, "y": y, "p_x_better": p, "low": low, "high": high, "verdict": better})
     return pd.DataFrame(rows)
 
@@ -247,7 +263,7 @@ def paper_claims(data: StudyData, ttt: pd.DataFrame) -> pd.DataFrame:
         p, lo, hi = stats.probability_of_improvement(tail_matrix(td3, "train_reward"), tail_matrix(ppo, "train_reward"))
         q, qlo, qhi = stats.probability_of_improvement(tail_matrix(td3, "train_reward_std", -1),
                                                        tail_matrix(ppo, "train_reward_std", -1))
-        v1, v2 = stats.verdict(lo, hi, 0.5), stats.verdict(qlo, qhi, 0.5)
+        v1, v2 = judge(data, pair, lo, hi, 0.5), judge(data, pair, qlo, qhi, 0.5)
         rows.append({"mode": mode, "claim": "TD3 trains to a higher, steadier reward (about 0.65)",
                      "measurement": f"P(TD3 higher training reward, last 10% of episodes) = {_fmt(p, lo, hi, 2)}; "
                                     f"P(TD3 steadier: lower std there) = {_fmt(q, qlo, qhi, 2)}; TD3 reward "
@@ -255,10 +271,11 @@ def paper_claims(data: StudyData, ttt: pd.DataFrame) -> pd.DataFrame:
                                     f"{tails.loc[ppo]['train_reward'].mean():.3f}",
                      "verdict": v1 if v1 == v2 else ("does not hold" if "does not hold" in (v1, v2)
                                                      else "inconclusive at this budget")})
+        too_few = min(seeds_of(data, arm) for arm in pair) < MIN_SEEDS
         est = stats.aggregate_intervals({td3: score_matrix(data.scores, td3), ppo: score_matrix(data.scores, ppo)})
         band = PAPER["band"]
         verdicts = [near_verdict(est[td3], PAPER["td3_r_fair"]), near_verdict(est[ppo], PAPER["ppo_r_fair"])]
-        combined = "does not hold" if "does not hold" in verdicts else (
+        combined = TOO_FEW if too_few else "does not hold" if "does not hold" in verdicts else (
             "holds" if verdicts == ["holds", "holds"] else "inconclusive at this budget")
         rows.append({"mode": mode, "claim": "TD3 evaluates near 22 and PPO near 16 (R_fair)",
                      "measurement": f"IQM R_fair TD3 {_iqm(est[td3])} ({verdicts[0]}), PPO {_iqm(est[ppo])} "
@@ -272,17 +289,17 @@ def paper_claims(data: StudyData, ttt: pd.DataFrame) -> pd.DataFrame:
                      "measurement": f"P(TD3 reaches {TARGET_FRACTION:.0%} of hover_oracle in fewer episodes) = "
                                     f"{_fmt(p, lo, hi, 2)}; reached: TD3 {_reached(t.loc[td3])}, PPO "
                                     f"{_reached(t.loc[ppo])} seeds",
-                     "verdict": stats.verdict(lo, hi, 0.5)})
+                     "verdict": judge(data, pair, lo, hi, 0.5)})
         r, lo, hi = stats.std_ratio(score_matrix(data.scores, td3), score_matrix(data.scores, ppo))
         rows.append({"mode": mode, "claim": "TD3 varies less across initializations (seeds)",
                      "measurement": f"std over seeds of final R_fair, TD3 / PPO = {_fmt(r, lo, hi, 2)}",
-                     "verdict": stats.verdict(lo, hi, 1.0, higher_holds=False)})
+                     "verdict": judge(data, pair, lo, hi, 1.0, higher_holds=False)})
     for algo in ("td3", "ppo"):
         x, y = arm_of(data, algo, "centralized"), arm_of(data, algo, "shared")
         if x and y:
             p, lo, hi = stats.probability_of_improvement(score_matrix(data.scores, x), score_matrix(data.scores, y))
-            outcome = {"holds": "centralized better", "does not hold": "shared better"}.get(
-                stats.verdict(lo, hi, 0.5), "no clear difference (inconclusive)")
+            outcome = {"holds": "centralized better", "does not hold": "shared better", TOO_FEW: TOO_FEW}.get(
+                judge(data, (x, y), lo, hi, 0.5), "no clear difference (inconclusive)")
             rows.append({"mode": "ours", "claim": f"{algo.upper()}: centralized vs parameter-shared",
                          "measurement": f"P(centralized > shared, pooled final R_fair) = {_fmt(p, lo, hi, 2)}",
                          "verdict": outcome})
@@ -375,12 +392,12 @@ def wind_resilience_figure(data: StudyData, reference_sweep: pd.DataFrame) -> Fi
         band = stats.mean_curves({arm: table.to_numpy()[:, None, :]})[arm]
         ax.plot(speeds, band[0], "o-", color=colours[arm], label=arm)
         ax.fill_between(speeds, band[1], band[2], color=colours[arm], alpha=0.2)
+    styles = iter(["--", ":", "-."])
     for name, group in reference_sweep.groupby("policy"):
-        if name in ("static",):
+        if name == "static":  # tens below the rest: it would squeeze every other line into one band
             continue
         values = group.set_index("wind_speed")["r_fair"] - hover
-        ax.plot(values.index, values.to_numpy(), ls="--", lw=1, color="grey" if name == "hover_oracle" else None,
-                label=name)
+        ax.plot(values.index, values.to_numpy(), ls=next(styles, "--"), lw=1.2, color="black", label=name)
     ax.set_xlabel("mean wind speed (m/s)")
     ax.set_ylabel("R_fair minus hover_oracle's")
     ax.legend(fontsize=8)
@@ -547,6 +564,9 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
     budgets = budgets.loc[data.arms].reset_index()
     for column in ("minutes_median", "minutes_min", "minutes_max", "updates_per_episode"):
         budgets[column] = budgets[column].map(lambda v: f"{v:.1f}")
+    for column in ("episodes", "env_steps", "gradient_updates"):
+        budgets[column] = budgets[column].map(lambda v: f"{v:.0f}")
+    budgets = budgets.rename(columns={"env_steps": "transitions"})
     aggregate_cells = aggregates.assign(
         IQM=[_fmt(r.iqm, r.iqm_low, r.iqm_high) for r in aggregates.itertuples()],
         mean=[_fmt(r.mean, r.mean_low, r.mean_high) for r in aggregates.itertuples()])
@@ -596,6 +616,9 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         markdown_table(pair_cells) if len(pairs) else "(no compare pairs)", "",
         "## The paper's claims (Sec. V)", "",
         markdown_table(claims[["mode", "claim", "measurement", "verdict"]]), "",
+        "Training reward is that of each algorithm's behaviour policy (TD3: the actor plus its decaying "
+        "Gaussian noise; PPO: its stochastic policy), as in the paper's Fig. 2(a); every other row uses the "
+        f"final models' deterministic actions. A verdict needs at least {MIN_SEEDS} seeds per arm.", "",
         "## Sample efficiency", "",
         "![sample efficiency](sample_efficiency.png)", "",
         "Every seed, so nothing hides behind the aggregate:", "", "![per-seed curves](per_seed_curves.png)", "",

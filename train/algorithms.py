@@ -7,22 +7,30 @@ SB3's TD3 lacks two things the paper has:
   updates are clipped without touching SB3's training loop;
 - decaying exploration noise: `PaperTD3` sets the std of `ScheduledNormalNoise` from an
   `ExplorationSchedule` after every environment step.
+
+The algorithms live in `ALGORITHMS` by the name of ``run.algo``: each `Algorithm` says how to
+build the model for a run, which SB3 class loads it, and how many vector steps one training
+cycle takes. A new algorithm (e.g. SAC) is one entry here plus its name in ``RunConfig.algo``
+and a hyperparameter section in `uav_marl.train.config` (ARCHITECTURE.md has the recipe).
 """
 
 from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 
+from uav_marl.config import Registry
 from uav_marl.train.config import TD3Config, TrainConfig
 
 
@@ -132,46 +140,85 @@ def td3_cadence(config: TD3Config, n_envs: int, episode_steps: int) -> tuple[int
     return cadence
 
 
-def build_model(config: TrainConfig, venv: VecEnv) -> TD3 | PPO:
-    """The configured algorithm on `venv`, seeded with ``run.seed``."""
-    run = config.run
-    if run.algo == "td3":
-        td3 = config.td3
-        train_freq, gradient_steps = td3_cadence(td3, venv.num_envs, config.env.episode.max_steps)
-        # The n-step buffer is named here, not through `n_steps`, so that a saved model reloads
-        # with the same buffer (SB3 warns when both are set, as they are after a load).
-        n_step = td3.n_step_returns > 1
-        return PaperTD3(
-            "MlpPolicy", venv, learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
-            learning_starts=td3.warmup_steps, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
-            replay_buffer_class=NStepReplayBuffer if n_step else None,
-            replay_buffer_kwargs={"n_steps": td3.n_step_returns, "gamma": td3.gamma} if n_step else None,
-            train_freq=(train_freq, "step"), gradient_steps=gradient_steps,
-            action_noise=ScheduledNormalNoise(venv.action_space.shape[0], td3.exploration_start),
-            policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
-            target_noise_clip=td3.target_noise_clip,
-            policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
-                           "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm}},
-            exploration=ExplorationSchedule.from_config(td3, config.total_steps), seed=run.seed, device="cpu",
-            verbose=0,
-        )
+@dataclass(frozen=True)
+class Algorithm:
+    """A training algorithm of the runner.
+
+    Attributes:
+        build: ``(config, venv) -> model``, the configured model on `venv`, seeded with ``run.seed``.
+        model_class: the SB3 class whose ``load`` reads a saved model.
+        cycle: ``(config, n_envs) -> vector steps`` of one collect-and-train cycle (the runner's
+            chunks are whole episodes and whole cycles).
+    """
+
+    build: Callable[[TrainConfig, VecEnv], BaseAlgorithm]
+    model_class: type[BaseAlgorithm]
+    cycle: Callable[[TrainConfig, int], int]
+
+
+ALGORITHMS: Registry[Algorithm] = Registry("run.algo")
+"""Training algorithms by the name of ``run.algo``."""
+
+
+def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
+    """The paper's TD3 (`PaperTD3` with `ClippedAdam` and the exploration schedule) on `venv`."""
+    run, td3 = config.run, config.td3
+    train_freq, gradient_steps = td3_cadence(td3, venv.num_envs, config.env.episode.max_steps)
+    # The n-step buffer is named here, not through `n_steps`, so that a saved model reloads
+    # with the same buffer (SB3 warns when both are set, as they are after a load).
+    n_step = td3.n_step_returns > 1
+    return PaperTD3(
+        "MlpPolicy", venv, learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
+        learning_starts=td3.warmup_steps, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
+        replay_buffer_class=NStepReplayBuffer if n_step else None,
+        replay_buffer_kwargs={"n_steps": td3.n_step_returns, "gamma": td3.gamma} if n_step else None,
+        train_freq=(train_freq, "step"), gradient_steps=gradient_steps,
+        action_noise=ScheduledNormalNoise(venv.action_space.shape[0], td3.exploration_start),
+        policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
+        target_noise_clip=td3.target_noise_clip,
+        policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
+                       "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm}},
+        exploration=ExplorationSchedule.from_config(td3, config.total_steps), seed=run.seed, device="cpu",
+        verbose=0,
+    )
+
+
+def build_ppo(config: TrainConfig, venv: VecEnv) -> PPO:
+    """SB3's PPO with the paper's settings on `venv`."""
     ppo = config.ppo
     layers = [ppo.hidden_units] * ppo.hidden_layers
     return PPO(
         "MlpPolicy", venv, learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
         n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
         ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
-        policy_kwargs={"net_arch": {"pi": layers, "vf": layers}}, seed=run.seed, device="cpu", verbose=0,
+        policy_kwargs={"net_arch": {"pi": layers, "vf": layers}}, seed=config.run.seed, device="cpu", verbose=0,
     )
 
 
-def algorithm_class(algo: str) -> type[TD3] | type[PPO]:
+def td3_cycle(config: TrainConfig, n_envs: int) -> int:
+    """Vector steps between TD3's training calls (its train_freq)."""
+    return td3_cadence(config.td3, n_envs, config.env.episode.max_steps)[0]
+
+
+def ppo_cycle(config: TrainConfig, n_envs: int) -> int:
+    """Vector steps of one PPO rollout."""
+    return config.ppo.n_steps
+
+
+ALGORITHMS.register("td3", Algorithm(build=build_td3, model_class=PaperTD3, cycle=td3_cycle))
+ALGORITHMS.register("ppo", Algorithm(build=build_ppo, model_class=PPO, cycle=ppo_cycle))
+
+
+def build_model(config: TrainConfig, venv: VecEnv) -> BaseAlgorithm:
+    """The configured algorithm (``run.algo``) on `venv`, seeded with ``run.seed``."""
+    return ALGORITHMS[config.run.algo].build(config, venv)
+
+
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
     """The SB3 class that loads a saved model of `algo`."""
-    return PaperTD3 if algo == "td3" else PPO
+    return ALGORITHMS[algo].model_class
 
 
 def learn_cadence(config: TrainConfig, n_envs: int) -> int:
     """Vector steps per training chunk: a whole number of episodes and of training cycles."""
-    episode = config.env.episode.max_steps
-    cycle = (td3_cadence(config.td3, n_envs, episode)[0] if config.run.algo == "td3" else config.ppo.n_steps)
-    return math.lcm(episode, cycle)
+    return math.lcm(config.env.episode.max_steps, ALGORITHMS[config.run.algo].cycle(config, n_envs))

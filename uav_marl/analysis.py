@@ -13,7 +13,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from uav_marl.config import EnvConfig
-from uav_marl.core.geometry import action_to_move, norm2d
+from uav_marl.core import ACTION_MAPPINGS
+from uav_marl.core.geometry import norm2d
 from uav_marl.evaluation import Trajectory
 from uav_marl.render import colour
 
@@ -24,10 +25,24 @@ def gust_window(config: EnvConfig) -> tuple[int, int]:
     return config.wind.gust_start + 1, config.wind.gust_start + config.wind.gust_duration + 1
 
 
+def commanded_moves(trajectory: Trajectory, config: EnvConfig) -> np.ndarray:
+    """The displacements (T, D, 2) the policy commanded, step by step.
+
+    The World records them (`WorldStep.move`); a trajectory that carries them (a ``move`` of
+    shape (T + 1, D, 2), zero at reset) is read as is. A trajectory without them (recorded
+    before the World kept them) has only the actions, which are mapped with the config's action
+    mapping, as the World did.
+    """
+    recorded = getattr(trajectory, "move", None)
+    if recorded is not None:
+        return np.asarray(recorded)[1:]
+    return ACTION_MAPPINGS[config.uavs.action_mapping].move(trajectory.actions, config.uavs.r_max)
+
+
 def per_step(trajectory: Trajectory, config: EnvConfig) -> pd.DataFrame:
     """One row per (step, UAV): distance to its hotspot, its UEs' SINR and rate, AoA spread,
     wind speed, drift, and the commanded heading and step length."""
-    moves = action_to_move(trajectory.actions, config.uavs.r_max, config.uavs.action_mapping)  # (T, D, 2)
+    moves = commanded_moves(trajectory, config)  # (T, D, 2)
     steps, n_uavs = moves.shape[:2]
     distance = norm2d(trajectory.uav_position - trajectory.hotspot_centre)
     t = np.arange(1, steps + 1)

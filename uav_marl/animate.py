@@ -7,9 +7,10 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import imageio.v2 as imageio
 import numpy as np
 
-from uav_marl.config import EnvConfig, scenario_config
+from uav_marl.config import EnvConfig, atomic_path, scenario_config
 from uav_marl.env import UAVParallelEnv
 from uav_marl.evaluation import EVAL_SEED
 from uav_marl.policy import Policy
@@ -34,21 +35,18 @@ def episode_frames(policy: Policy, config: EnvConfig, scenario: str = "eval-a", 
 def write_animation(frames: list[np.ndarray], out: str | os.PathLike, fps: int = 8) -> Path:
     """Write frames as .gif (Pillow) or .mp4 (needs ffmpeg on PATH), atomically."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
-    if out.suffix == ".gif":
-        import imageio.v2 as imageio
-
-        imageio.mimsave(tmp, frames, duration=1000.0 / fps, loop=0)
-    elif out.suffix == ".mp4":
-        ffmpeg = shutil.which("ffmpeg")
-        if ffmpeg is None:
-            raise RuntimeError("writing .mp4 needs ffmpeg on PATH (not found); write a .gif instead")
-        height, width, _ = frames[0].shape
-        command = [ffmpeg, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
-                   "-r", str(fps), "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p", str(tmp)]
-        subprocess.run(command, input=np.stack(frames).tobytes(), check=True)
-    else:
+    if out.suffix not in (".gif", ".mp4"):
         raise RuntimeError(f"{out}: unknown animation type '{out.suffix}'; allowed: .gif, .mp4")
-    os.replace(tmp, out)
+    ffmpeg = shutil.which("ffmpeg") if out.suffix == ".mp4" else None
+    if out.suffix == ".mp4" and ffmpeg is None:
+        raise RuntimeError("writing .mp4 needs ffmpeg on PATH (not found); write a .gif instead")
+    with atomic_path(out) as tmp:
+        if out.suffix == ".gif":
+            imageio.mimsave(tmp, frames, duration=1000.0 / fps, loop=0)
+        else:
+            height, width, _ = frames[0].shape
+            command = [ffmpeg, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s",
+                       f"{width}x{height}", "-r", str(fps), "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                       "-pix_fmt", "yuv420p", str(tmp)]
+            subprocess.run(command, input=np.stack(frames).tobytes(), check=True)
     return out

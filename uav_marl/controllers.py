@@ -11,7 +11,10 @@
   within what r_max and the wind allow: the upper bound a policy can approach (kinematic
   coupling only).
 
-Oracles read the world (hotspot tracks and the episode's wind) through `reset`.
+Oracles get the world in `reset` and read only its public planning API: `World.upcoming`
+(the next hotspot centres, UE positions and wind) and the motion model's `displacement` /
+`move_for` (``world.kinematics``), besides the `WorldStep` they act on. They re-derive no physics.
+Controllers live in `CONTROLLERS` by name; `make_controller` builds one.
 """
 
 from __future__ import annotations
@@ -20,23 +23,25 @@ import dataclasses
 
 import numpy as np
 
-from uav_marl.config import ConfigError, EnvConfig
-from uav_marl.core import World, WorldStep
+from uav_marl.config import ConfigError, EnvConfig, Registry
+from uav_marl.core import ACTION_MAPPINGS, World, WorldStep
 from uav_marl.core.aoa import aoa_statistics
 from uav_marl.core.channel import Channel
-from uav_marl.core.geometry import (
-    area_bounds,
-    cap_length,
-    clip,
-    link_distances,
-    move_to_action,
-    norm2d,
-    sample_disc,
-)
+from uav_marl.core.geometry import area_bounds, cap_length, clip, link_distances, norm2d, sample_disc
 from uav_marl.core.observation import ObservationEncoder
 from uav_marl.core.radio import effective_sinr, fair_rate, link_weights, ue_rates_mbps
+from uav_marl.policy import Policy
+
+CONTROLLERS: Registry[type[Policy]] = Registry("controller")
+"""Controllers by name: classes built as ``cls(config)`` that follow the `Policy` interface."""
 
 
+def commanded_action(moves: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """The actions that command displacements `moves` (B, D, 2) under the config's action mapping."""
+    return ACTION_MAPPINGS[config.uavs.action_mapping].action(moves, config.uavs.r_max)
+
+
+@CONTROLLERS.register("static")
 class StaticController:
     """No commanded move: r = 0 every step."""
 
@@ -49,14 +54,15 @@ class StaticController:
         pass
 
     def act(self, step: WorldStep) -> np.ndarray:
-        uavs = self.config.uavs
-        return move_to_action(np.zeros(step.uav_position.shape), uavs.r_max, uavs.action_mapping)
+        return commanded_action(np.zeros(step.uav_position.shape), self.config)
 
 
+@CONTROLLERS.register("hover_oracle")
 class HoverOracle:
     """Flies to its hotspot's next centre and cancels the coming step's wind.
 
-    Under the drag coupling it inverts the exact one-step response of the UAV's velocity.
+    The motion model inverts the step (`move_for`), so the wind is cancelled exactly under
+    both couplings (under drag the UAV's velocity response is inverted).
     """
 
     name = "hover_oracle"
@@ -70,23 +76,14 @@ class HoverOracle:
 
     def target_moves(self, step: WorldStep) -> np.ndarray:
         """Moves (B, D, 2) that would put each UAV on its hotspot's centre after the step."""
-        world, dt = self.world, self.config.world.dt
-        centre_next = world.batched_tracks[min(step.t + 1, world.max_steps)]
-        wind = world.wind[step.t][:, None, :]
-        wanted = centre_next - step.uav_position
-        uavs = self.config.uavs
-        if uavs.wind_coupling == "kinematic":
-            return wanted - wind * dt
-        # Drag: displacement = v* dt + (v - v*) tau (1 - e^(-dt / tau)) with v* = move / dt + wind.
-        tau = uavs.mass / uavs.drag_coefficient
-        lag = tau * (1.0 - np.exp(-dt / tau))
-        target_velocity = (wanted - world.kinematics.velocity * lag) / (dt - lag)
-        return (target_velocity - wind) * dt
+        upcoming = self.world.upcoming(step.t)
+        return self.world.kinematics.move_for(upcoming.hotspot_centre - step.uav_position, upcoming.wind)
 
     def act(self, step: WorldStep) -> np.ndarray:
-        return move_to_action(self.target_moves(step), self.config.uavs.r_max, self.config.uavs.action_mapping)
+        return commanded_action(self.target_moves(step), self.config)
 
 
+@CONTROLLERS.register("aoa_follow")
 class AoAFollow:
     """GPS-free feedback from the UAV's own AoA statistics (and nothing else).
 
@@ -128,9 +125,10 @@ class AoAFollow:
         obs = step.observation.astype(np.float64)
         direction = obs[..., self.direction_slice]
         distance = self.estimated_distance(obs[..., self.spread_index])
-        return move_to_action(direction * distance[..., None], self.config.uavs.r_max, self.config.uavs.action_mapping)
+        return commanded_action(direction * distance[..., None], self.config)
 
 
+@CONTROLLERS.register("position_oracle")
 class PositionOracle:
     """Per step, the UAV positions maximising expected R_fair over the reachable discs.
 
@@ -179,11 +177,10 @@ class PositionOracle:
         return clip(drifted + cap_length(positions - drifted, self.config.uavs.r_max), self.low, self.high)
 
     def act(self, step: WorldStep) -> np.ndarray:
-        world, dt = self.world, self.config.world.dt
-        wind = world.wind[step.t][:, None, :] * dt
-        drifted = step.uav_position + wind
-        t_next = min(step.t + 1, world.max_steps)
-        ues = world.batched_tracks[t_next][:, :, None, :] + world.offsets
+        upcoming = self.world.upcoming(step.t)
+        drifted = step.uav_position + self.world.kinematics.displacement(np.zeros(step.uav_position.shape),
+                                                                         upcoming.wind)
+        ues = upcoming.ue_position
         positions = self._project(drifted + self.hover.target_moves(step), drifted)  # the hover positions
         best = self.expected_fair_rate(positions, ues)
         batch, n_uavs, _ = positions.shape
@@ -203,15 +200,13 @@ class PositionOracle:
             positions = np.where(better[:, None, None], candidate, positions)
             best = np.maximum(best, value)
             step_m *= 0.7
-        return move_to_action(positions - drifted, self.config.uavs.r_max, self.config.uavs.action_mapping)
+        return commanded_action(positions - drifted, self.config)
 
 
-CONTROLLERS = {cls.name: cls for cls in (StaticController, HoverOracle, AoAFollow, PositionOracle)}
-"""Controllers by name."""
+def make_controller(name: str, config: EnvConfig) -> Policy:
+    """The controller called `name` for `config`.
 
-
-def make_controller(name: str, config: EnvConfig):
-    """The controller called `name` for `config`."""
-    if name not in CONTROLLERS:
-        raise ConfigError(f"controller: got {name!r}; allowed: {', '.join(CONTROLLERS)}")
+    Raises:
+        ConfigError: for a name that is not in `CONTROLLERS` (the message lists them).
+    """
     return CONTROLLERS[name](config)

@@ -24,7 +24,16 @@ Arguments: ``parallel_env(config=None, render_mode=None, **overrides)`` where `c
 ``channel__model="uma_av"``, ``n_uavs=4``, ``max_cycles=64``).
 
 `reset(options=...)` accepts ``{"uav_positions": array (D, 2)}`` to start from given positions;
-other keys are ignored with a warning.
+other keys are ignored with a warning (`reset_options`: the one policy of every face, because
+PettingZoo's API test passes arbitrary options and expects a reset).
+
+### Version History
+
+* v0: the paper's setting (SPEC.md): 3 UAV-BSs and hotspots in an 800 m x 1200 m area, four wind
+  components, TR 36.814 UMa (TR 36.777 UMa-AV optional), 12-float observations, polar actions
+  (cartesian and disc optional), the team sigmoid of R_fair, 256-step truncated episodes. All
+  three faces (``uav_marl/UAVBS-v0``, ``uav_marl/Centralized-v0``, the VecEnvs) share it; a
+  change of dynamics, spaces or reward for the same arguments will get a new version.
 """
 
 from __future__ import annotations
@@ -41,9 +50,32 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from uav_marl.config import EnvConfig, make_config
 from uav_marl.core import World, WorldStep
+from uav_marl.core.arrays import real_array
 from uav_marl.core.episode import EpisodeMetrics
 
 RESET_OPTIONS = ("uav_positions",)
+"""The `reset` options every face understands."""
+
+
+def reset_options(options: Mapping[str, Any] | None, stacklevel: int = 3) -> dict[str, Any]:
+    """The known `reset` options of `options`; unknown keys are ignored with a warning.
+
+    This is the one policy of every face (ParallelEnv, AEC, centralized env, VecEnvs): not an
+    error, because PettingZoo's API test passes arbitrary options and expects a reset.
+
+    Raises:
+        TypeError: when `options` is not a mapping (or None).
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"reset options: got {type(options).__name__}; expected a dict such as "
+                        "{'uav_positions': array (D, 2)} or None")
+    unknown = sorted(str(key) for key in options if key not in RESET_OPTIONS)
+    if unknown:
+        warnings.warn(f"reset options: ignoring unknown {unknown}; known: {list(RESET_OPTIONS)}",
+                      stacklevel=stacklevel)
+    return {key: value for key, value in options.items() if key in RESET_OPTIONS}
 
 
 def check_seed(seed: Any) -> int | None:
@@ -95,11 +127,7 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
         """Start an episode; returns (observations, infos) keyed by agent."""
         seed = check_seed(seed)
-        options = dict(options or {})
-        unknown = sorted(map(str, set(options) - set(RESET_OPTIONS)))
-        if unknown:
-            # Not an error: PettingZoo's API test passes arbitrary options and expects a reset.
-            warnings.warn(f"reset options: ignoring unknown {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=2)
+        options = reset_options(options)
         step = self.world.reset(seed=seed, uav_positions=options.get("uav_positions"))
         self.agents = self.possible_agents[:]
         self.last_step = step
@@ -109,8 +137,9 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         return self._observations(step), self._infos(step)
 
     def stack_actions(self, actions: Any) -> np.ndarray:
-        """Check an action dict against the live agents and stack it to (1, D, 2) (finiteness is
-        checked by `World.step`)."""
+        """Check an action dict against the live agents and stack it to (1, D, 2) float64 (finiteness
+        is checked by `World.step`). Values must be real numbers: numeric strings and complex
+        numbers are a TypeError naming the agent."""
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions: got {type(actions).__name__}; expected a dict agent -> action")
         if actions.keys() != set(self.agents):
@@ -120,7 +149,7 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
                 [f"unknown agents {unknown}"] if unknown else [])
             raise KeyError(f"actions: {'; '.join(parts)}; expected exactly {self.agents}")
         try:  # the fast path: one conversion for all agents; World.step checks finiteness
-            stacked = np.array([actions[a] for a in self.agents], dtype=np.float64)
+            stacked = real_array([actions[a] for a in self.agents], "actions")
         except (TypeError, ValueError):
             stacked = None
         if stacked is None or stacked.shape != (len(self.agents), 2):
@@ -131,9 +160,9 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         """Name the first agent whose action is not numeric, not of shape (2,) or not finite."""
         for agent in self.agents:
             try:
-                action = np.asarray(actions[agent], dtype=np.float64)
+                action = real_array(actions[agent], agent)
             except (TypeError, ValueError) as err:
-                raise TypeError(f"{agent}: action {actions[agent]!r} is not numeric") from err
+                raise TypeError(f"{agent}: action {actions[agent]!r} is not numeric (real numbers only)") from err
             if action.shape != (2,):
                 raise ValueError(f"{agent}: action has shape {action.shape}; expected (2,)")
             if not np.isfinite(action).all():

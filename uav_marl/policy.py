@@ -14,7 +14,8 @@ class Policy(Protocol):
     """Maps the current step of B worlds to actions (B, D, 2) in [-1, 1].
 
     Learned policies read only ``step.observation``; oracle controllers may read the physics
-    in the step and, through `reset`, the world (its hotspot tracks and wind profile).
+    in the step and, through `reset`, the world's public planning API (`World.upcoming` and
+    ``world.kinematics``), never its internals.
     """
 
     name: str

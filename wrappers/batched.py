@@ -27,10 +27,9 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import EnvConfig, make_config
-from uav_marl.core import World, WorldStep
-from uav_marl.core.arrays import axis_mean
+from uav_marl.core import World, WorldStep, team_reward
 from uav_marl.core.episode import EpisodeMetrics
-from uav_marl.env import joint_spaces
+from uav_marl.env import joint_spaces, reset_options
 
 Layout = Literal["centralized", "shared"]
 
@@ -71,12 +70,10 @@ class BatchedVecEnv(VecEnv):
     def _rewards(self, step: WorldStep) -> np.ndarray:
         if self.layout == "shared":
             return step.reward.reshape(-1).astype(np.float32)
-        return axis_mean(step.reward, -1).astype(np.float32)
+        return team_reward(step.reward).astype(np.float32)
 
-    def _reset_world(self, seed: int | None, options: Mapping[str, Any]) -> np.ndarray:
-        unknown = sorted(set(options) - {"uav_positions"})
-        if unknown:
-            raise ValueError(f"reset options: unknown {unknown}; allowed: ['uav_positions']")
+    def _reset_world(self, seed: int | None, options: Mapping[str, Any] | None) -> np.ndarray:
+        options = reset_options(options, stacklevel=4)
         self.last_step = self.world.reset(seed=seed, uav_positions=options.get("uav_positions"))
         self.episode_metrics.reset()
         return self._observations(self.last_step)

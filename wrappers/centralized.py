@@ -12,7 +12,12 @@ agent order and the action the agents' actions concatenated (2 numbers per UAV).
 | Episode end | truncation after `episode.max_steps` steps; never termination |
 | Info | the step's raw physics (see `WorldStep.physics`) |
 
-All keyword arguments are those of `uav_marl.parallel_env`.
+All keyword arguments are those of `uav_marl.parallel_env`; `reset` options and their policy
+(unknown keys are ignored with a warning) are the ParallelEnv's.
+
+### Version History
+
+* v0: the ParallelEnv ``uav_marl/UAVBS-v0`` as one agent (its version history applies).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from uav_marl.config import EnvConfig
+from uav_marl.core import team_reward
 from uav_marl.env import UAVParallelEnv, joint_spaces
 
 
@@ -57,8 +63,8 @@ class CentralizedEnv(gymnasium.Env, EzPickle):
             raise ValueError(f"action: got shape {action.shape}; expected {self.action_space.shape} "
                              f"(2 numbers per UAV, in the order {self.agents})")
         per_agent = {a: action[2 * d:2 * d + 2] for d, a in enumerate(self.agents)}
-        observations, rewards, _, truncations, infos = self.parallel.step(per_agent)
-        reward = float(np.mean([rewards[a] for a in self.agents]))
+        observations, _, _, truncations, infos = self.parallel.step(per_agent)
+        reward = float(team_reward(self.parallel.last_step.reward)[0])
         return self._flatten(observations), reward, False, truncations[self.agents[0]], infos[self.agents[0]]
 
     def render(self) -> np.ndarray | None:

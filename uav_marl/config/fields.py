@@ -7,15 +7,50 @@ range is written once and used by validation, error messages and the docs alike.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 import types
 import typing
+from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar, Literal, get_args, get_origin
+
+import numpy as np
 
 
 class ConfigError(ValueError):
     """A configuration value is unknown, of the wrong type, or out of its allowed range."""
+
+
+def did_you_mean(word: Any, choices: Iterable[Any]) -> str:
+    """``"; did you mean 'x'?"`` for the choice closest to `word`, or ``""`` when none is close.
+
+    The one did-you-mean helper of the project (unknown keys, names and presets use it).
+    """
+    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
+def is_integer(value: Any) -> bool:
+    """True for Python and numpy integers (``np.int64`` included), False for bools."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def is_bool(value: Any) -> bool:
+    """True for ``True``/``False`` and numpy's bools."""
+    return isinstance(value, (bool, np.bool_))
+
+
+FIELD_REGISTRIES: dict[str, Mapping[str, Any]] = {}
+"""Registries (`uav_marl.config.registry.Registry`) keyed by the config field path they serve
+('section.field'); a name registered there is an allowed value of that ``Literal`` field."""
+
+
+def allowed_names(path: str, literal: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The allowed values of ``Literal`` field `path`: its built-in names, then any registered ones."""
+    registry = FIELD_REGISTRIES.get(path)
+    extra = tuple(name for name in registry if name not in literal) if registry is not None else ()
+    return literal + extra
 
 
 def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
@@ -37,6 +72,13 @@ def _in_range(value: float, meta: typing.Mapping[str, Any]) -> bool:
     return all(meta.get(key) is None or ok(value, meta[key]) for key, ok in checks)
 
 
+def _is_one_of(value: Any, allowed: tuple[Any, ...]) -> bool:
+    try:
+        return bool(value in allowed)
+    except (TypeError, ValueError):  # e.g. an array, whose comparison has no single truth value
+        return False
+
+
 def _is_point_tuple(tp: Any) -> bool:
     return get_origin(tp) is tuple and get_args(tp) == (tuple[float, float], ...)
 
@@ -50,23 +92,24 @@ def _coerce(path: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> A
             return None
         return _coerce(path, value, options[0], meta)
     if origin is Literal:
-        allowed = get_args(tp)
-        if value not in allowed:
-            raise ConfigError(f"{path}: got {value!r}; allowed: {', '.join(map(repr, allowed))}")
-        return value
+        allowed = allowed_names(path, get_args(tp))
+        if not _is_one_of(value, allowed):
+            hint = did_you_mean(value, allowed) if isinstance(value, str) else ""
+            raise ConfigError(f"{path}: got {value!r}; allowed: {', '.join(map(repr, allowed))}{hint}")
+        return str(value) if isinstance(value, str) else value  # numpy strings become str
     if tp is bool:
-        if not isinstance(value, (bool,)):
+        if not is_bool(value):
             raise ConfigError(f"{path}: got {value!r}; expected true or false")
-        return value
+        return bool(value)
     if tp is int:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        if not is_integer(value):
             raise ConfigError(f"{path}: got {value!r}; expected an integer {describe_range(meta)}".rstrip())
         value = int(value)
         if not _in_range(value, meta):
             raise ConfigError(f"{path}: got {value}; allowed: an integer {describe_range(meta)}")
         return value
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        if is_bool(value) or not isinstance(value, numbers.Real):
             raise ConfigError(f"{path}: got {value!r}; expected a number {describe_range(meta)}".rstrip())
         value = float(value)
         if not math.isfinite(value) or not _in_range(value, meta):

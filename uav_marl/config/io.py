@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import difflib
 import json
 import os
-import tempfile
-from collections.abc import Mapping
+import uuid
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 
-from uav_marl.config.fields import ConfigError
+from uav_marl.config.fields import ConfigError, did_you_mean, is_integer
 from uav_marl.config.sections import SECTIONS, EnvConfig
 
 T = TypeVar("T")
@@ -49,8 +49,9 @@ def hotspot_layout(n_uavs: int) -> dict[str, Any]:
     for three this is exactly the paper's layout. 'eval-a' lines the UAVs up on x = 0 over
     y in [180, -180]; 'eval-b' cycles through the paper's three points and their mirrors.
     """
-    if not isinstance(n_uavs, int) or isinstance(n_uavs, bool) or not 1 <= n_uavs <= 16:
+    if not is_integer(n_uavs) or not 1 <= n_uavs <= 16:
         raise ConfigError(f"n_uavs: got {n_uavs!r}; allowed: an integer from 1 to 16")
+    n_uavs = int(n_uavs)
 
     def spread(lo: float, hi: float) -> list[float]:
         return [0.0] if n_uavs == 1 else [lo + (hi - lo) * k / (n_uavs - 1) for k in range(n_uavs)]
@@ -64,9 +65,7 @@ def hotspot_layout(n_uavs: int) -> dict[str, Any]:
 
 
 def _unknown_key(path: str, key: str, valid: list[str]) -> ConfigError:
-    close = difflib.get_close_matches(key, valid, n=1)
-    hint = f"; did you mean '{close[0]}'?" if close else ""
-    return ConfigError(f"unknown key '{path}{key}'{hint} Valid keys: {', '.join(valid)}")
+    return ConfigError(f"unknown key '{path}{key}'{did_you_mean(key, valid)} Valid keys: {', '.join(valid)}")
 
 
 def section_from_dict(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
@@ -105,20 +104,36 @@ def config_to_dict(config: Any) -> dict[str, Any]:
     return plain(dataclasses.asdict(config))
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write `text` to `path` so that readers see the old file or the whole new one, never a part."""
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A fresh temporary path beside `path`, moved onto `path` when the block succeeds.
+
+    Readers see the old file or the whole new one, never a part; if the block raises, the
+    temporary file is removed and `path` is untouched. The temporary file does not exist yet:
+    the writer creates it, so it gets the usual permissions (the umask's), and its name keeps the
+    suffix (``.name.<random>.tmp.gif``) for writers that choose a format by suffix (imageio,
+    matplotlib, numpy's ``.npz``). The project's one atomic-write helper::
+
+        with atomic_path(out) as tmp:
+            figure.savefig(tmp)
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex[:12]}.tmp{path.suffix}")
     try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` atomically and durably (flushed to disk before the rename)."""
+    with atomic_path(path) as tmp, open(tmp, "x") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
 
 
 def read_mapping(path: str | os.PathLike) -> dict[str, Any]:
@@ -186,7 +201,8 @@ def _resolve_base(config: EnvConfig | Mapping[str, Any] | str | os.PathLike | No
     if isinstance(config, (str, os.PathLike)) and Path(config).suffix in (".yaml", ".yml", ".json"):
         return config_to_dict(load_config(config))
     raise ConfigError(f"config: got {config!r}; allowed: an EnvConfig, a mapping, a YAML/JSON path, "
-                      f"or a preset name ({', '.join(ENV_PRESETS)})")
+                      f"or a preset name ({', '.join(ENV_PRESETS)})"
+                      + (did_you_mean(config, ENV_PRESETS) if isinstance(config, str) else ""))
 
 
 def make_config(config: EnvConfig | Mapping[str, Any] | str | os.PathLike | None = None,
@@ -213,7 +229,8 @@ def make_config(config: EnvConfig | Mapping[str, Any] | str | os.PathLike | None
             data[section][name] = value
         elif isinstance(value, str) and section == "wind":
             if value not in WIND_PRESETS:
-                raise ConfigError(f"wind: unknown preset '{value}'; allowed: {', '.join(WIND_PRESETS)}")
+                raise ConfigError(f"wind: unknown preset '{value}'; allowed: {', '.join(WIND_PRESETS)}"
+                                  f"{did_you_mean(value, WIND_PRESETS)}")
             data["wind"].update(WIND_PRESETS[value])
         elif isinstance(value, SECTIONS[section]):
             data[section] = config_to_dict(value)

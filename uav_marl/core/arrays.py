@@ -7,9 +7,28 @@ convenience methods.
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 
 def axis_mean(x: np.ndarray, axis: int) -> np.ndarray:
     """Mean over one axis; ``np.add.reduce`` skips the ~2 us of Python in ``ndarray.mean``."""
     return np.add.reduce(x, axis=axis) * (1.0 / x.shape[axis])
+
+
+def real_array(values: object, name: str = "values") -> np.ndarray:
+    """`values` as a float64 array, refusing what is not a real number.
+
+    ``np.asarray(x, dtype=float)`` would parse numeric strings ("0.5") and drop the imaginary
+    part of complex numbers; both are a TypeError here. Bools and integers are accepted.
+    """
+    array = np.asarray(values)
+    kind = array.dtype.kind
+    if kind == "O" and all(isinstance(v, numbers.Real) for v in array.flat):
+        kind = "f"  # an object array of Python numbers
+    if kind not in "biuf":
+        example = next(iter(array.flat), None) if array.size else None
+        raise TypeError(f"{name}: got {array.dtype} values (such as {example!r}); expected real numbers "
+                        "(numeric strings and complex numbers are refused)")
+    return array.astype(np.float64, copy=False)

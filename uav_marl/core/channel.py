@@ -7,10 +7,11 @@ hears the other UAVs as interference on every resource block (full reuse).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from uav_marl.config import EnvConfig
+from uav_marl.config import EnvConfig, Registry
 from uav_marl.core.pathloss import PathLossModel
 
 _DB = math.log(10.0) / 10.0
@@ -76,11 +77,24 @@ class FadingBlocks:
         self.block_steps = max(1, min(max_steps, max_gains // math.prod(self.shape)))
         self.reset()
 
+    @staticmethod
+    def memory_bytes(links: int, steps: int, n_prb: int) -> int:
+        """Bound on the memory the sampler holds (a few float32 arrays of at most 2^20 gains)."""
+        return 4 * 2**20 * 4
+
     def reset(self) -> None:
         """Start the episode with an empty block."""
         self.rayleigh = self.rician_excess = np.empty((0, *self.shape), dtype=np.float32)
         self.next = 0
         self.drawn = 0
+
+    def start_episode(self, rng: np.random.Generator) -> None:
+        """The fading-sampler interface: an empty block (the draws happen step by step)."""
+        self.reset()
+
+    def step_gains(self, los: np.ndarray, t: int, rng: np.random.Generator) -> np.ndarray:
+        """The fading-sampler interface: `gains` of the next step."""
+        return self.gains(los, rng)
 
     def gains(self, los: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Power gains (link_shape + (n_prb,)) of the next step for links in state `los`."""
@@ -109,19 +123,112 @@ class FadingTrace:
     """
 
     def __init__(self, link_shape: tuple[int, ...], steps: int, k_db: float, n_prb: int,
-                 rng: np.random.Generator) -> None:
-        n_links = math.prod(link_shape)
-        self.rows = max(n_links, steps + 1)
+                 rng: np.random.Generator | None = None) -> None:
+        self.link_shape, self.steps, self.k_db, self.n_prb = link_shape, steps, k_db, n_prb
+        self.rows = max(math.prod(link_shape), steps + 1)
+        self.stride = self.rows + steps + 1
+        self.table: np.ndarray | None = None
+        self.offsets: np.ndarray | None = None
+        if rng is not None:
+            self.start_episode(rng)
+
+    @staticmethod
+    def memory_bytes(links: int, steps: int, n_prb: int) -> int:
+        """Memory of the trace table (two states, rows plus the wrap-around copy, float32)."""
+        return 2 * (max(links, steps + 1) + steps + 1) * n_prb * 4
+
+    def start_episode(self, rng: np.random.Generator) -> None:
+        """Draw the episode's trace and each link's offset into it."""
+        steps, n_links = self.steps, math.prod(self.link_shape)
         states = np.zeros((2, self.rows), dtype=bool)
         states[1] = True  # first Rayleigh (NLoS), then Rician (LoS): the LoS flag selects the half
-        table = rician_power_gains(states, k_db, n_prb, rng)
-        self.stride = self.rows + steps + 1
-        self.table = np.concatenate((table, table[:, :steps + 1]), axis=1).reshape(2 * self.stride, n_prb)
-        self.offsets = rng.permutation(self.rows)[:n_links].reshape(link_shape)
+        table = rician_power_gains(states, self.k_db, self.n_prb, rng)
+        self.table = np.concatenate((table, table[:, :steps + 1]), axis=1).reshape(2 * self.stride, self.n_prb)
+        self.offsets = rng.permutation(self.rows)[:n_links].reshape(self.link_shape)
 
     def gains(self, los: np.ndarray, t: int) -> np.ndarray:
         """Power gains (link_shape + (n_prb,)) at step `t` (0 to steps) for links in state `los`."""
         return self.table[(self.offsets + t) + self.stride * los]
+
+    def step_gains(self, los: np.ndarray, t: int, rng: np.random.Generator) -> np.ndarray:
+        """The fading-sampler interface: `gains` at step `t` (the trace draws nothing per step)."""
+        return self.gains(los, t)
+
+
+FADING_SAMPLERS: Registry[type] = Registry("channel.fading_sampler")
+"""Fast-fading samplers by the name of ``channel.fading_sampler``: classes built as
+``(link_shape, steps, k_db, n_prb)`` with ``start_episode(rng)``, ``step_gains(los, t, rng)`` and a
+static ``memory_bytes(links, steps, n_prb)``."""
+FADING_SAMPLERS.register("iid", FadingBlocks)
+FADING_SAMPLERS.register("trace", FadingTrace)
+
+
+class LoSMode:
+    """How the LoS state of the links is decided and how it enters the mean link power.
+
+    A mode decides the state (`state`, from the 2-D distances) and may draw randomness per
+    episode (`start_episode`); `link_power` then selects the LoS or NLoS path loss per link.
+    A mode that mixes the states (such as 'expected') overrides `link_power`.
+    """
+
+    def start_episode(self, link_shape: tuple[int, ...], rng: np.random.Generator | None) -> None:
+        """Draw the episode's LoS randomness (nothing by default)."""
+
+    def state(self, channel: Channel, d2d: np.ndarray) -> np.ndarray:
+        """The LoS state (bool, link shape) of links with 2-D distances `d2d`."""
+        raise NotImplementedError
+
+    def link_power(self, channel: Channel, d2d: np.ndarray, los_pl: np.ndarray,
+                   nlos_pl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(LoS state, mean received power in mW) of every link."""
+        los = self.state(channel, d2d)
+        return los, channel.power_in_state(los, los_pl, nlos_pl)
+
+
+LOS_MODES: Registry[type[LoSMode]] = Registry("channel.los", base=LoSMode)
+"""LoS modes by the name of ``channel.los``."""
+
+
+@LOS_MODES.register("consistent")
+class ConsistentLoS(LoSMode):
+    """Spatially consistent: one uniform u per link per episode; LoS while u < P_LoS(d_2D)."""
+
+    def start_episode(self, link_shape: tuple[int, ...], rng: np.random.Generator | None) -> None:
+        self.draw = rng.random(link_shape)
+
+    def state(self, channel: Channel, d2d: np.ndarray) -> np.ndarray:
+        return self.draw < channel.pathloss.los_probability(d2d)
+
+
+@LOS_MODES.register("always")
+class AlwaysLoS(LoSMode):
+    """Every link in LoS."""
+
+    def state(self, channel: Channel, d2d: np.ndarray) -> np.ndarray:
+        return np.full(d2d.shape, True)
+
+
+@LOS_MODES.register("never")
+class NeverLoS(LoSMode):
+    """Every link in NLoS."""
+
+    def state(self, channel: Channel, d2d: np.ndarray) -> np.ndarray:
+        return np.full(d2d.shape, False)
+
+
+@LOS_MODES.register("expected")
+class ExpectedLoS(LoSMode):
+    """The path gain weighted by P_LoS; fading and the shadowing correlation follow the more
+    likely state."""
+
+    def link_power(self, channel: Channel, d2d: np.ndarray, los_pl: np.ndarray,
+                   nlos_pl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p_los = channel.pathloss.los_probability(d2d)
+        if channel.shadow is not None:
+            los_pl = los_pl + channel.pathloss.shadowing_std_los_db * channel.shadow
+            nlos_pl = nlos_pl + channel.pathloss.shadowing_std_nlos_db * channel.shadow
+        power = p_los * db_to_linear(channel.tx_dbm - los_pl) + (1.0 - p_los) * db_to_linear(channel.tx_dbm - nlos_pl)
+        return p_los >= 0.5, power
 
 
 class Channel:
@@ -131,6 +238,7 @@ class Channel:
         ch = config.channel
         self.config = ch
         self.pathloss = PathLossModel(config)
+        self.los_mode = LOS_MODES[ch.los]()
         self.link_shape = (batch, config.n_uavs, config.hotspots.ues_per_hotspot, config.n_uavs)
         self.steps = config.episode.max_steps
         self.noise_mw = db_to_linear(ch.noise_dbm_per_mhz + 10.0 * math.log10(ch.bandwidth_mhz))
@@ -139,20 +247,34 @@ class Channel:
         self.rho = (math.exp(-step_m / ch.decorrelation_los_m), math.exp(-step_m / ch.decorrelation_nlos_m))
         self.innovation = tuple(math.sqrt(1.0 - r * r) for r in self.rho)
         self.tx_dbm = ch.tx_power_dbm + ch.antenna_gain_dbi
-        self.los_draw: np.ndarray | None = None
         self.shadow: np.ndarray | None = None
-        self.trace: FadingTrace | None = None
-        self.blocks = FadingBlocks(self.link_shape, self.steps, ch.rician_k_db, ch.n_prb)
+        self.sampler = (FADING_SAMPLERS[ch.fading_sampler](self.link_shape, self.steps, ch.rician_k_db, ch.n_prb)
+                        if ch.fading else None)
         self.los: np.ndarray | None = None
 
-    def reset(self, rng_los: np.random.Generator, rng_shadow: np.random.Generator,
-              rng_fading: np.random.Generator) -> None:
-        """Draw the episode's LoS uniforms, initial shadowing and (if used) fading trace."""
-        self.los_draw = rng_los.random(self.link_shape) if self.config.los == "consistent" else None
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if "los_mode" not in state:  # pickled by a version before the registries (an older checkpoint)
+            self.los_mode = LOS_MODES[self.config.los]()
+            if state.get("los_draw") is not None:
+                self.los_mode.draw = state["los_draw"]
+            self.sampler = None
+            if self.config.fading and state.get("trace") is not None:
+                old = state["trace"]
+                self.sampler = FadingTrace(self.link_shape, self.steps, self.config.rician_k_db, self.config.n_prb)
+                self.sampler.table, self.sampler.offsets = old.table, old.offsets
+            elif self.config.fading:
+                self.sampler = state["blocks"]
+            for name in ("los_draw", "trace", "blocks"):
+                self.__dict__.pop(name, None)
+
+    def reset(self, rng_los: np.random.Generator | None, rng_shadow: np.random.Generator | None,
+              rng_fading: np.random.Generator | None) -> None:
+        """Draw the episode's LoS randomness, initial shadowing and (if the sampler draws them) fading."""
+        self.los_mode.start_episode(self.link_shape, rng_los)
         self.shadow = rng_shadow.standard_normal(self.link_shape) if self.config.shadowing else None
-        self.trace = (FadingTrace(self.link_shape, self.steps, self.config.rician_k_db, self.config.n_prb, rng_fading)
-                      if self.config.fading and self.config.fading_sampler == "trace" else None)
-        self.blocks.reset()
+        if self.sampler is not None:
+            self.sampler.start_episode(rng_fading)
         self.los = None
 
     def advance_shadowing(self, rng_shadow: np.random.Generator) -> None:
@@ -166,33 +288,23 @@ class Channel:
         innovation = self.innovation[1] + self.los * (self.innovation[0] - self.innovation[1])
         self.shadow = rho * self.shadow + innovation * rng_shadow.standard_normal(self.link_shape)
 
+    def power_in_state(self, los: np.ndarray, los_pl: np.ndarray, nlos_pl: np.ndarray) -> np.ndarray:
+        """Mean received power (mW) of links in state `los` (LoS path loss where True), shadowed."""
+        # Select by arithmetic on the 0/1 mask: np.where is slow on random masks.
+        pathloss = nlos_pl + los * (los_pl - nlos_pl)
+        if self.shadow is not None:
+            sigma_los, sigma_nlos = self.pathloss.shadowing_std_los_db, self.pathloss.shadowing_std_nlos_db
+            pathloss = pathloss + (sigma_nlos + los * (sigma_los - sigma_nlos)) * self.shadow
+        return db_to_linear(self.tx_dbm - pathloss)
+
     def link_power(self, d2d: np.ndarray, d3d: np.ndarray) -> np.ndarray:
         """Mean received power (mW) per link, before fast fading; also sets the LoS state."""
         los_pl, nlos_pl = self.pathloss.pathloss_db(d3d)
-        mode = self.config.los
-        if mode == "expected":
-            p_los = self.pathloss.los_probability(d2d)
-            # Fading and the shadowing correlation follow the more likely state.
-            self.los = p_los >= 0.5
-            if self.shadow is not None:
-                los_pl = los_pl + self.pathloss.shadowing_std_los_db * self.shadow
-                nlos_pl = nlos_pl + self.pathloss.shadowing_std_nlos_db * self.shadow
-            return p_los * db_to_linear(self.tx_dbm - los_pl) + (1.0 - p_los) * db_to_linear(self.tx_dbm - nlos_pl)
-        if mode == "consistent":
-            self.los = self.los_draw < self.pathloss.los_probability(d2d)
-        else:
-            self.los = np.full(self.link_shape, mode == "always")
-        # Select by arithmetic on the 0/1 mask: np.where is slow on random masks.
-        pathloss = nlos_pl + self.los * (los_pl - nlos_pl)
-        if self.shadow is not None:
-            sigma_los, sigma_nlos = self.pathloss.shadowing_std_los_db, self.pathloss.shadowing_std_nlos_db
-            pathloss = pathloss + (sigma_nlos + self.los * (sigma_los - sigma_nlos)) * self.shadow
-        return db_to_linear(self.tx_dbm - pathloss)
+        self.los, power = self.los_mode.link_power(self, d2d, los_pl, nlos_pl)
+        return power
 
     def fading(self, t: int, rng_fading: np.random.Generator) -> np.ndarray | None:
         """Fast-fading power gains (links + (n_prb,)) for the current LoS state, or None if off."""
-        if not self.config.fading:
+        if self.sampler is None:
             return None
-        if self.trace is not None:
-            return self.trace.gains(self.los, t)
-        return self.blocks.gains(self.los, rng_fading)
+        return self.sampler.step_gains(self.los, t, rng_fading)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from uav_marl.config import MetricsConfig
-from uav_marl.core.arrays import axis_mean
 from uav_marl.core.radio import hotspot_distance, jain_index, rate_percentile, service_availability
+from uav_marl.core.reward import team_reward
 from uav_marl.core.world import WorldStep
 
 BASIC_METRICS = ("reward", "r_fair", "sum_throughput_mbps")
@@ -18,7 +18,7 @@ DETAILED_METRICS = (*BASIC_METRICS, "rate_p5_mbps", "rate_median_mbps", "jain_in
 
 def step_metrics(step: WorldStep, config: MetricsConfig, detailed: bool = False) -> dict[str, np.ndarray]:
     """The step's metrics per world (each of shape (B,)); 'reward' is the mean over agents."""
-    out = {"reward": axis_mean(step.reward, -1), "r_fair": step.r_fair,
+    out = {"reward": team_reward(step.reward), "r_fair": step.r_fair,
            "sum_throughput_mbps": step.sum_throughput_mbps}
     if detailed:
         rates = step.ue_rate_mbps

@@ -1,12 +1,14 @@
-"""Planar geometry shared by the core: the action mapping, area clipping, reflection, discs."""
+"""Planar geometry shared by the core: the action mappings, area clipping, reflection, discs."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from uav_marl.config import WorldConfig
+from uav_marl.config import Registry, WorldConfig
 
 
 def clip(x: np.ndarray, low: np.ndarray | float, high: np.ndarray | float) -> np.ndarray:
@@ -38,6 +40,78 @@ def link_distances(uav_positions: np.ndarray, ue_positions: np.ndarray, height_g
     return np.sqrt(squared), np.sqrt(squared + height_gap * height_gap)
 
 
+@dataclass(frozen=True)
+class ActionMapping:
+    """How policy outputs in [-1, 1]^2 become displacements (m), and back.
+
+    `to_move` gets actions already clipped to [-1, 1] and r_max; `to_action` gets float64
+    displacements and r_max and returns the action that commands them (longer ones capped).
+    """
+
+    to_move: Callable[[np.ndarray, float], np.ndarray]
+    to_action: Callable[[np.ndarray, float], np.ndarray]
+
+    def move(self, actions: np.ndarray, r_max: float) -> np.ndarray:
+        """Displacements (..., 2) of actions (..., 2); out-of-range values are clipped first."""
+        return self.to_move(clip(actions, -1.0, 1.0), r_max)
+
+    def action(self, moves: np.ndarray, r_max: float) -> np.ndarray:
+        """The actions (..., 2) that command `moves` (..., 2)."""
+        return self.to_action(np.asarray(moves, dtype=np.float64), r_max)
+
+
+ACTION_MAPPINGS: Registry[ActionMapping] = Registry("uavs.action_mapping")
+"""Action mappings by the name of ``uavs.action_mapping``."""
+
+
+def _polar_move(a: np.ndarray, r_max: float) -> np.ndarray:
+    heading = np.pi * a[..., 0]
+    distance = (0.5 * r_max) * (a[..., 1] + 1.0)
+    moves = np.empty(a.shape)
+    moves[..., 0] = distance * np.cos(heading)
+    moves[..., 1] = distance * np.sin(heading)
+    return moves
+
+
+def _polar_action(moves: np.ndarray, r_max: float) -> np.ndarray:
+    distance = np.minimum(norm2d(moves), r_max)
+    heading = np.arctan2(moves[..., 1], moves[..., 0])
+    return np.stack((heading / np.pi, 2.0 * distance / r_max - 1.0), axis=-1)
+
+
+def _cartesian_move(a: np.ndarray, r_max: float) -> np.ndarray:
+    return cap_length(r_max * a, r_max)
+
+
+def _cartesian_action(moves: np.ndarray, r_max: float) -> np.ndarray:
+    return cap_length(moves, r_max) / r_max
+
+
+def _disc_move(a: np.ndarray, r_max: float) -> np.ndarray:
+    squared = a * a
+    moves = np.empty(a.shape)
+    moves[..., 0] = a[..., 0] * np.sqrt(1.0 - 0.5 * squared[..., 1])
+    moves[..., 1] = a[..., 1] * np.sqrt(1.0 - 0.5 * squared[..., 0])
+    return r_max * moves
+
+
+def _disc_action(moves: np.ndarray, r_max: float) -> np.ndarray:
+    """The inverse elliptical grid mapping (Fong 2015)."""
+    u, v = np.moveaxis(cap_length(moves, r_max) / r_max, -1, 0)
+    root2 = 2.0 * math.sqrt(2.0)
+    across = u * u - v * v
+
+    def half_difference(base: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return 0.5 * (np.sqrt(np.maximum(base + root2 * w, 0.0)) - np.sqrt(np.maximum(base - root2 * w, 0.0)))
+
+    return np.stack((half_difference(2.0 + across, u), half_difference(2.0 - across, v)), axis=-1)
+
+
+ACTION_MAPPINGS.register("polar", ActionMapping(_polar_move, _polar_action))
+ACTION_MAPPINGS.register("cartesian", ActionMapping(_cartesian_move, _cartesian_action))
+ACTION_MAPPINGS.register("disc", ActionMapping(_disc_move, _disc_action))
+
+
 def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") -> np.ndarray:
     """Map policy outputs in [-1, 1]^2 to displacements (SPEC section 2).
 
@@ -48,50 +122,26 @@ def action_to_move(actions: np.ndarray, r_max: float, mapping: str = "polar") ->
     ``(a0 sqrt(1 - a1^2 / 2), a1 sqrt(1 - a0^2 / 2))``: the square's edge goes to the circle, so a
     tanh policy reaches full speed with one saturated component and steers with the other
     (under 'cartesian' both saturate and the heading sticks to a diagonal). Out-of-range values
-    are clipped; callers reject non-finite actions before this.
+    are clipped; callers reject non-finite actions before this. Other mappings can be added to
+    `ACTION_MAPPINGS`.
 
     Args:
         actions: array (..., 2).
         r_max: largest displacement (m).
-        mapping: 'polar', 'cartesian' or 'disc'.
+        mapping: a name in `ACTION_MAPPINGS` ('polar', 'cartesian', 'disc').
 
     Returns:
         Displacements (..., 2) in metres.
+
+    Raises:
+        ConfigError: for an unknown mapping.
     """
-    a = clip(actions, -1.0, 1.0)
-    if mapping == "cartesian":
-        return cap_length(r_max * a, r_max)
-    if mapping == "disc":
-        squared = a * a
-        moves = np.empty(a.shape)
-        moves[..., 0] = a[..., 0] * np.sqrt(1.0 - 0.5 * squared[..., 1])
-        moves[..., 1] = a[..., 1] * np.sqrt(1.0 - 0.5 * squared[..., 0])
-        return r_max * moves
-    heading = np.pi * a[..., 0]
-    distance = (0.5 * r_max) * (a[..., 1] + 1.0)
-    moves = np.empty(a.shape)
-    moves[..., 0] = distance * np.cos(heading)
-    moves[..., 1] = distance * np.sin(heading)
-    return moves
+    return ACTION_MAPPINGS[mapping].move(actions, r_max)
 
 
 def move_to_action(moves: np.ndarray, r_max: float, mapping: str = "polar") -> np.ndarray:
     """Inverse of `action_to_move`: the action that commands `moves` (longer moves are capped)."""
-    moves = np.asarray(moves, dtype=np.float64)
-    if mapping == "cartesian":
-        return cap_length(moves, r_max) / r_max
-    if mapping == "disc":  # the inverse elliptical grid mapping (Fong 2015)
-        u, v = np.moveaxis(cap_length(moves, r_max) / r_max, -1, 0)
-        root2 = 2.0 * math.sqrt(2.0)
-        across = u * u - v * v
-
-        def half_difference(base: np.ndarray, w: np.ndarray) -> np.ndarray:
-            return 0.5 * (np.sqrt(np.maximum(base + root2 * w, 0.0)) - np.sqrt(np.maximum(base - root2 * w, 0.0)))
-
-        return np.stack((half_difference(2.0 + across, u), half_difference(2.0 - across, v)), axis=-1)
-    distance = np.minimum(norm2d(moves), r_max)
-    heading = np.arctan2(moves[..., 1], moves[..., 0])
-    return np.stack((heading / np.pi, 2.0 * distance / r_max - 1.0), axis=-1)
+    return ACTION_MAPPINGS[mapping].action(moves, r_max)
 
 
 def area_bounds(world: WorldConfig, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,7 @@
 
 The functions are the standards' formulas on arrays, written once. `PathLossModel` binds a
 config (heights and carrier are fixed for a run) so that the per-step work is a log10 and a
-few multiply-adds.
+few multiply-adds; the models live in `PATHLOSS_MODELS` by the name of ``channel.model``.
 
 Distances: 3-D in the path-loss formulas, 2-D in the LoS probability, both clamped below at
 10 m, the smallest distance the models are specified for.
@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from uav_marl.config import EnvConfig
+from uav_marl.config import EnvConfig, Registry
 
 SPEED_OF_LIGHT = 299_792_458.0
 MIN_DISTANCE_M = 10.0
@@ -121,36 +122,87 @@ def uma_av_shadowing_std_los_db(h_aerial: float) -> float:
 class PathLossModel:
     """The configured channel model: P_LoS and LoS/NLoS path loss as functions of distance.
 
-    Heights and carrier are fixed for a run, so the laws are bound once here and each step
-    costs one log10 and a few multiply-adds.
+    ``PathLossModel(config)`` builds the model named by ``channel.model`` from
+    `PATHLOSS_MODELS` (a subclass of this class). Heights and carrier are fixed for a run, so a
+    model binds its laws once and each step costs one log10 and a few multiply-adds.
+
+    A subclass sets `los_near`, `los_far`, `breakpoint_m` and `nlos` (or overrides
+    `pathloss_db`), implements `los_probability`, and may change the default shadowing
+    standard deviations (`default_shadowing_std_db`); ``channel.shadowing_std_*_db`` override them.
     """
+
+    los_near: LogLinear
+    los_far: LogLinear
+    breakpoint_m: float = math.inf
+    nlos: LogLinear
+
+    def __new__(cls, config: EnvConfig | None = None) -> PathLossModel:
+        if cls is PathLossModel and config is not None:  # (without arguments: unpickling, see __setstate__)
+            cls = PATHLOSS_MODELS[config.channel.model]
+        return super().__new__(cls)
 
     def __init__(self, config: EnvConfig) -> None:
         ch = config.channel
         self.model = ch.model
         self.h_bs = config.uavs.height
-        if ch.model == "uma":
-            h_ut = config.hotspots.ue_height
-            self.los_near, self.los_far = uma_los_segments(self.h_bs, h_ut, ch.carrier_ghz, ch.environment_height)
-            self.breakpoint_m = uma_breakpoint_m(self.h_bs, h_ut, ch.carrier_ghz, ch.environment_height)
-            self.nlos = uma_nlos_law(self.h_bs, h_ut, ch.carrier_ghz, ch.street_width, ch.building_height)
-            default_los_std = 4.0
-        else:
-            self.los_near = self.los_far = uma_av_los_law(ch.carrier_ghz)
-            self.breakpoint_m = math.inf
-            self.nlos = uma_av_nlos_law(self.h_bs, ch.carrier_ghz)
-            default_los_std = uma_av_shadowing_std_los_db(self.h_bs)
+        self.bind(config)
+        default_los_std, default_nlos_std = self.default_shadowing_std_db(config)
         self.shadowing_std_los_db = default_los_std if ch.shadowing_std_los_db is None else ch.shadowing_std_los_db
-        self.shadowing_std_nlos_db = 6.0 if ch.shadowing_std_nlos_db is None else ch.shadowing_std_nlos_db
+        self.shadowing_std_nlos_db = default_nlos_std if ch.shadowing_std_nlos_db is None else ch.shadowing_std_nlos_db
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if type(self) is PathLossModel:  # pickled by a version before the registry (an older checkpoint)
+            self.__class__ = PATHLOSS_MODELS[self.model]
+
+    def bind(self, config: EnvConfig) -> None:
+        """Bind the model's laws to the run's heights and carrier."""
+        raise NotImplementedError
+
+    def default_shadowing_std_db(self, config: EnvConfig) -> tuple[float, float]:
+        """The model's (LoS, NLoS) shadowing std in dB."""
+        return 4.0, 6.0
 
     def los_probability(self, d2d: np.ndarray) -> np.ndarray:
         """P_LoS of links with 2-D distances `d2d`."""
-        if self.model == "uma":
-            return uma_los_probability(d2d)
-        return uma_av_los_probability(d2d, self.h_bs)
+        raise NotImplementedError
 
     def pathloss_db(self, d3d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(LoS, NLoS) path loss in dB of links with 3-D distances `d3d`."""
         log_d = _log10_distance(d3d)
         los = _two_segments(log_d, d3d, self.los_near, self.los_far, self.breakpoint_m)
         return los, self.nlos(log_d)
+
+
+PATHLOSS_MODELS: Registry[type[PathLossModel]] = Registry("channel.model", base=PathLossModel)
+"""Channel models by the name of ``channel.model``."""
+
+
+@PATHLOSS_MODELS.register("uma")
+class UMaModel(PathLossModel):
+    """TR 36.814 UMa with the UAV as the BS (SPEC section 4)."""
+
+    def bind(self, config: EnvConfig) -> None:
+        ch, h_ut = config.channel, config.hotspots.ue_height
+        self.los_near, self.los_far = uma_los_segments(self.h_bs, h_ut, ch.carrier_ghz, ch.environment_height)
+        self.breakpoint_m = uma_breakpoint_m(self.h_bs, h_ut, ch.carrier_ghz, ch.environment_height)
+        self.nlos = uma_nlos_law(self.h_bs, h_ut, ch.carrier_ghz, ch.street_width, ch.building_height)
+
+    def los_probability(self, d2d: np.ndarray) -> np.ndarray:
+        return uma_los_probability(d2d)
+
+
+@PATHLOSS_MODELS.register("uma_av")
+class UMaAVModel(PathLossModel):
+    """TR 36.777 UMa-AV with the UAV as the aerial end (22.5-100 m)."""
+
+    def bind(self, config: EnvConfig) -> None:
+        self.los_near = self.los_far = uma_av_los_law(config.channel.carrier_ghz)
+        self.breakpoint_m = math.inf
+        self.nlos = uma_av_nlos_law(self.h_bs, config.channel.carrier_ghz)
+
+    def default_shadowing_std_db(self, config: EnvConfig) -> tuple[float, float]:
+        return uma_av_shadowing_std_los_db(self.h_bs), 6.0
+
+    def los_probability(self, d2d: np.ndarray) -> np.ndarray:
+        return uma_av_los_probability(d2d, self.h_bs)

@@ -66,9 +66,18 @@ def fair_rate_per_uav(rates_mbps: np.ndarray, floor_mbps: float) -> np.ndarray:
     return np.log10(np.maximum(rates_mbps, floor_mbps)).sum(axis=-1)
 
 
+def fair_rate_from_shares(shares: np.ndarray) -> np.ndarray:
+    """R_fair per world (B,) from the UAVs' shares (B, H) of `fair_rate_per_uav`."""
+    return shares.sum(axis=-1)
+
+
 def fair_rate(rates_mbps: np.ndarray, floor_mbps: float) -> np.ndarray:
-    """R_fair = sum over all UEs of log10(R_u [Mbps]) (eq. 9), per world (B,)."""
-    return fair_rate_per_uav(rates_mbps, floor_mbps).sum(axis=-1)
+    """R_fair = sum over all UEs of log10(R_u [Mbps]) (eq. 9), per world (B,).
+
+    Eq. 9 is written once: `fair_rate_per_uav` sums each UAV's UEs, `fair_rate_from_shares`
+    the UAVs; the World and the position oracle both go through them.
+    """
+    return fair_rate_from_shares(fair_rate_per_uav(rates_mbps, floor_mbps))
 
 
 def sum_throughput_mbps(rates_mbps: np.ndarray) -> np.ndarray:

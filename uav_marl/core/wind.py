@@ -1,38 +1,78 @@
-"""Horizontal wind as the superposition of four switchable components (SPEC section 3).
+"""Horizontal wind as the superposition of switchable components (SPEC section 3).
 
 A whole episode of wind is sampled at reset, because it does not depend on what the UAVs
 do; the simulator then reads one row per step, and `wind_profile` draws the paper's Fig. 1
-with exactly the code the simulator uses.
+with exactly the code the simulator uses. The components (constant, shear, gust, turbulence)
+live in `WIND_COMPONENTS`; a new one is one registration (see ARCHITECTURE.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from uav_marl.config import WindConfig
+from uav_marl.config import Registry, WindConfig
 from uav_marl.core.geometry import unit_vector
-
-COMPONENTS = ("constant", "shear", "gust", "turbulence")
 
 
 @dataclass(frozen=True)
-class WindProfile:
-    """Wind velocity components over an episode, each of shape (steps, batch, 2) in m/s."""
+class WindComponent:
+    """One additive part of the wind.
 
-    constant: np.ndarray
-    shear: np.ndarray
-    gust: np.ndarray
-    turbulence: np.ndarray
-    direction_rad: np.ndarray
-    """Mean direction per world (batch,), radians from east."""
+    `sample` returns the component over an episode, (steps, batch, 2) in m/s, given the wind
+    config, the steps ``t`` (float, shape (steps, 1, 1)), the batch size, the episode's wind
+    generator and the mean-direction unit vectors (1, batch, 2); it returns zeros when the
+    config switches it off. `switch` names the boolean `WindConfig` field that does so (None:
+    the component has none); `wind_profile` turns every switch on to draw all components.
+
+    Components sample in registration order, so one registered later leaves the draws of the
+    built-in ones unchanged.
+    """
+
+    sample: Callable[[WindConfig, np.ndarray, int, np.random.Generator, np.ndarray], np.ndarray]
+    switch: str | None = None
+
+
+WIND_COMPONENTS: Registry[WindComponent] = Registry("wind components")
+"""The wind's additive components, in the order they are drawn and summed."""
+
+
+class WindProfile:
+    """Wind velocity components over an episode, each of shape (steps, batch, 2) in m/s.
+
+    Every component is an attribute by its name (``profile.gust``) and an entry of
+    `components`, in the order of `WIND_COMPONENTS`.
+    """
+
+    def __init__(self, components: dict[str, np.ndarray], direction_rad: np.ndarray) -> None:
+        self.components = components
+        self.direction_rad = direction_rad
+        """Mean direction per world (batch,), radians from east."""
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if "components" not in state:  # pickled by a version with four fixed fields (an older checkpoint)
+            state = {"components": {name: state.pop(name) for name in ("constant", "shear", "gust", "turbulence")},
+                     **state}
+        self.__dict__.update(state)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        components = self.__dict__.get("components")
+        if components is not None and name in components:
+            return components[name]
+        raise AttributeError(f"{type(self).__name__} has no attribute or wind component '{name}'")
 
     @property
     def total(self) -> np.ndarray:
-        """The composite wind (steps, batch, 2) that moves the UAVs."""
-        return self.constant + self.shear + self.gust + self.turbulence
+        """The composite wind (steps, batch, 2) that moves the UAVs: the components summed in order."""
+        parts = iter(self.components.values())
+        total = next(parts)
+        for part in parts:
+            total = total + part
+        return total
 
 
 def constant_envelope(config: WindConfig, t: np.ndarray) -> np.ndarray:
@@ -76,6 +116,32 @@ def ar1_turbulence(config: WindConfig, steps: int, batch: int, rng: np.random.Ge
     return out
 
 
+def _constant(config: WindConfig, t: np.ndarray, batch: int, rng: np.random.Generator,
+              mean_dir: np.ndarray) -> np.ndarray:
+    return constant_envelope(config, t) * mean_dir
+
+
+def _shear(config: WindConfig, t: np.ndarray, batch: int, rng: np.random.Generator,
+           mean_dir: np.ndarray) -> np.ndarray:
+    return shear_envelope(config, t) * mean_dir
+
+
+def _gust(config: WindConfig, t: np.ndarray, batch: int, rng: np.random.Generator,
+          mean_dir: np.ndarray) -> np.ndarray:
+    return gust_envelope(config, t) * mean_dir
+
+
+def _turbulence(config: WindConfig, t: np.ndarray, batch: int, rng: np.random.Generator,
+                mean_dir: np.ndarray) -> np.ndarray:
+    return ar1_turbulence(config, len(t), batch, rng)
+
+
+WIND_COMPONENTS.register("constant", WindComponent(_constant, switch="constant"))
+WIND_COMPONENTS.register("shear", WindComponent(_shear, switch="shear"))
+WIND_COMPONENTS.register("gust", WindComponent(_gust, switch="gust"))
+WIND_COMPONENTS.register("turbulence", WindComponent(_turbulence, switch="turbulence"))
+
+
 def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Generator,
                 direction_deg: float | None = None) -> WindProfile:
     """Sample an episode of wind for `batch` independent worlds.
@@ -84,7 +150,7 @@ def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Gener
         config: wind settings.
         steps: number of steps (rows).
         batch: number of worlds.
-        rng: generator for the direction (when not fixed) and the turbulence.
+        rng: generator for the direction (when not fixed) and the random components.
         direction_deg: fixed mean direction; None uses ``config.direction_deg`` and, when that
             is None too, draws one uniformly per world.
     """
@@ -93,13 +159,9 @@ def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Gener
                  else np.full(batch, np.deg2rad(fixed)))
     t = np.arange(steps, dtype=np.float64)[:, None, None]
     mean_dir = unit_vector(direction)[None]  # (1, batch, 2)
-    return WindProfile(
-        constant=constant_envelope(config, t) * mean_dir,
-        shear=shear_envelope(config, t) * mean_dir,
-        gust=gust_envelope(config, t) * mean_dir,
-        turbulence=ar1_turbulence(config, steps, batch, rng),
-        direction_rad=direction,
-    )
+    components = {name: component.sample(config, t, batch, rng, mean_dir)
+                  for name, component in WIND_COMPONENTS.items()}
+    return WindProfile(components, direction)
 
 
 def wind_profile(config: WindConfig | None = None, steps: int = 256, seed: int = 0,
@@ -110,5 +172,6 @@ def wind_profile(config: WindConfig | None = None, steps: int = 256, seed: int =
     four panels can always be drawn; pass a config to change magnitudes.
     """
     config = config or WindConfig()
-    everything_on = dataclasses.replace(config, **dict.fromkeys(COMPONENTS, True))
+    switches = [c.switch for c in WIND_COMPONENTS.values() if c.switch is not None]
+    everything_on = dataclasses.replace(config, **dict.fromkeys(switches, True))
     return sample_wind(everything_on, steps, 1, np.random.default_rng(seed), direction_deg)

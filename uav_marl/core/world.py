@@ -12,27 +12,29 @@ ablations compare like with like. A reset without a seed continues the generator
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from uav_marl.config import ConfigError, EnvConfig
+from uav_marl.config import ConfigError, EnvConfig, is_integer
 from uav_marl.core.aoa import aoa_statistics
-from uav_marl.core.arrays import axis_mean
-from uav_marl.core.channel import Channel
-from uav_marl.core.geometry import action_to_move, area_bounds, clip, link_distances, norm2d
+from uav_marl.core.arrays import axis_mean, real_array
+from uav_marl.core.channel import FADING_SAMPLERS, Channel
+from uav_marl.core.geometry import ACTION_MAPPINGS, area_bounds, clip, link_distances, norm2d
 from uav_marl.core.mobility import UAVKinematics, hotspot_tracks, sample_ue_offsets, ue_positions
 from uav_marl.core.observation import ObservationEncoder
 from uav_marl.core.radio import (
     effective_sinr,
+    fair_rate_from_shares,
     fair_rate_per_uav,
     link_weights,
     sinr_db,
     sum_throughput_mbps,
     ue_rates_mbps,
 )
-from uav_marl.core.reward import rewards
+from uav_marl.core.reward import REWARD_KINDS
 from uav_marl.core.wind import sample_wind
 
 STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement", "jitter")
@@ -65,6 +67,9 @@ class WorldStep:
     """(B, 2) wind velocity (m/s) that acted during the step (zero at reset)."""
     drift: np.ndarray
     """(B, D) horizontal displacement not commanded in the step (wind and edge clipping), m."""
+    move: np.ndarray
+    """(B, D, 2) the displacement the step's actions commanded (m), after the action mapping (zero at
+    reset): what the UAVs were told to fly, before wind and clipping."""
     ue_sinr_db: np.ndarray
     """(B, D, N) effective SINR per UE (dB)."""
     ue_rate_mbps: np.ndarray
@@ -83,6 +88,24 @@ class WorldStep:
         return info
 
 
+@dataclass(frozen=True)
+class Upcoming:
+    """What the next transition (t -> t + 1) brings that is known before it is taken.
+
+    Oracles and planners read this instead of the World's internals.
+    """
+
+    t: int
+    """The step the transition starts from."""
+    hotspot_centre: np.ndarray
+    """(B, D, 2) hotspot centres at t + 1 (m)."""
+    ue_position: np.ndarray
+    """(B, D, N, 2) UE positions at t + 1 as the rigid groups carry them (centre plus the episode's
+    offsets); per-step jitter (``hotspots.ue_jitter_std``) is drawn during the step and not included."""
+    wind: np.ndarray
+    """(B, 2) the wind velocity (m/s) that acts during the transition."""
+
+
 MEMORY_LIMIT_BYTES = 4 * 2**30
 """The largest working set `World` accepts; beyond it construction fails, not a later step."""
 
@@ -97,12 +120,8 @@ def check_memory(config: EnvConfig, batch_size: int) -> None:
     episode = 5 * config.episode.max_steps * batch_size * 2 * 8
     per_step = 6 * links * 8 + (4 * links * config.channel.n_prb * 4 if config.channel.fading else 0)
     steps = config.episode.max_steps
-    if not config.channel.fading:
-        fading = 0
-    elif config.channel.fading_sampler == "trace":
-        fading = 2 * (max(links, steps + 1) + steps + 1) * config.channel.n_prb * 4
-    else:
-        fading = 4 * 2**20 * 4  # FadingBlocks: a few float32 arrays of at most 2^20 gains
+    sampler = FADING_SAMPLERS[config.channel.fading_sampler]
+    fading = sampler.memory_bytes(links, steps, config.channel.n_prb) if config.channel.fading else 0
     total = episode + per_step + fading
     if total > MEMORY_LIMIT_BYTES:
         raise ConfigError(f"World: about {total / 2**30:.1f} GiB for batch_size={batch_size}, "
@@ -120,14 +139,14 @@ class World:
     """
 
     def __init__(self, config: EnvConfig | None = None, batch_size: int = 1) -> None:
-        if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
+        if not is_integer(batch_size) or batch_size < 1:
             raise ValueError(f"batch_size: got {batch_size!r}; allowed: an integer >= 1")
+        batch_size = int(batch_size)
         self.config = config or EnvConfig()
         cfg = self.config
         check_memory(cfg, batch_size)
         self.batch_size = batch_size
         self.n_uavs = cfg.n_uavs
-        self.ues_per_hotspot = cfg.hotspots.ues_per_hotspot
         self.max_steps = cfg.episode.max_steps
         self.low, self.high = area_bounds(cfg.world)
         self.tracks = hotspot_tracks(cfg.hotspots, cfg.world, self.max_steps)
@@ -136,6 +155,9 @@ class World:
                                               (self.max_steps + 1, batch_size, *self.tracks.shape[1:]))
         self.height_gap = cfg.uavs.height - cfg.hotspots.ue_height
         self.kinematics = UAVKinematics(cfg.uavs, cfg.world)
+        """The UAV motion model (`UAVKinematics`): `displacement` and `move_for` plan a step."""
+        self.action_mapping = ACTION_MAPPINGS[cfg.uavs.action_mapping]
+        self.reward_kind = REWARD_KINDS[cfg.reward.kind]
         self.channel = Channel(cfg, batch_size)
         self.encoder = ObservationEncoder(cfg)
         self.link_weights = link_weights(self.n_uavs)
@@ -145,10 +167,12 @@ class World:
         self.t = 0
         self.started = False
 
-    @property
-    def observation_dim(self) -> int:
-        """Length of one UAV's observation vector."""
-        return self.encoder.dim
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        # A World pickled by a version before the registries (in an older checkpoint) lacks these.
+        if "action_mapping" not in state:
+            self.action_mapping = ACTION_MAPPINGS[self.config.uavs.action_mapping]
+            self.reward_kind = REWARD_KINDS[self.config.reward.kind]
 
     def start_positions(self, override: np.ndarray | None = None) -> np.ndarray:
         """UAV start positions (B, D, 2) for the configured start layout or an override."""
@@ -190,11 +214,33 @@ class World:
         self.t = 0
         self.started = True
         no_motion = np.zeros((self.batch_size, self.n_uavs))
-        return self._measure(np.zeros((self.batch_size, 2)), no_motion)
+        return self._measure(np.zeros((self.batch_size, 2)), no_motion, np.zeros((self.batch_size, self.n_uavs, 2)))
+
+    def upcoming(self, t: int | None = None) -> Upcoming:
+        """What the transition from step `t` (default: the current step) to t + 1 will bring:
+        the next hotspot centres and rigid UE positions, and the wind acting during it.
+
+        Raises:
+            RuntimeError: before the first reset.
+            ValueError: for a step outside the episode (t must be in [0, episode.max_steps)).
+        """
+        if not self.started:
+            raise RuntimeError("upcoming() before reset(): call reset() first")
+        t = self.t if t is None else t
+        if not is_integer(t) or not 0 <= t < self.max_steps:
+            raise ValueError(f"t: got {t!r}; allowed: a step from 0 to {self.max_steps - 1} (the episode has "
+                             f"{self.max_steps} transitions)")
+        return Upcoming(t=int(t), hotspot_centre=self.batched_tracks[t + 1],
+                        ue_position=self.tracks[t + 1][None, :, None, :] + self.offsets, wind=self.wind[t])
 
     def check_actions(self, actions: np.ndarray) -> np.ndarray:
-        """Validate actions (B, D, 2): right shape and finite. Returns them as float64."""
-        actions = np.asarray(actions, dtype=np.float64)
+        """Validate actions (B, D, 2): real numbers, right shape, finite. Returns them as float64.
+
+        Raises:
+            TypeError: for values that are not real numbers (strings, complex numbers).
+            ValueError: for a wrong shape or NaN / inf.
+        """
+        actions = real_array(actions, "actions")
         expected = (self.batch_size, self.n_uavs, 2)
         if actions.shape != expected:
             raise ValueError(f"actions: got shape {actions.shape}; expected {expected}")
@@ -206,27 +252,57 @@ class World:
         """Advance every world by one step.
 
         Args:
-            actions: (B, D, 2) policy outputs in [-1, 1] (heading, distance); finite values
-                outside the range are clipped (see `action_to_move`).
+            actions: (B, D, 2) policy outputs in [-1, 1] mapped by ``uavs.action_mapping``; finite
+                values outside the range are clipped (see `uav_marl.core.geometry.action_to_move`).
 
         Raises:
             RuntimeError: before the first reset or after the episode has ended.
+            TypeError: for actions that are not real numbers (the state is left untouched).
             ValueError: for a wrong shape or non-finite actions (the state is left untouched).
         """
         if not self.started:
             raise RuntimeError("step() before reset(): call reset() first")
         if self.t >= self.max_steps:
             raise RuntimeError(f"step() after the episode ended at step {self.max_steps}: call reset()")
-        wind, drift = self._move_uavs(self.check_actions(actions))
+        wind, drift, moves = self._move_uavs(self.check_actions(actions))
         self.t += 1
         self.channel.advance_shadowing(self.rng["shadowing"])
-        return self._measure(wind, drift)
+        return self._measure(wind, drift, moves)
 
-    # The stages below are what a step costs; `uav_marl.bench` times each one separately.
+    def stage_calls(self, actions: np.ndarray) -> dict[str, Callable[[], Any]]:
+        """Each stage of a step as a zero-argument callable on the current state, for profiling.
 
-    def _move_uavs(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mobility: apply actions and the step's wind; returns (wind, drift)."""
-        moves = action_to_move(actions, self.config.uavs.r_max, self.config.uavs.action_mapping)
+        The stages are what a step costs: 'mobility' (actions and wind move the UAVs, UEs are
+        placed), 'channel' (distances, LoS state, path loss, shadowing), 'fading', 'metrics'
+        (SINR, rates, R_fair shares), 'aoa' and 'observation'. The inputs of the later stages are
+        computed once, here, from the current state, so each stage can be timed on its own
+        (`uav_marl.bench`). Calling 'mobility', 'channel' or 'fading' advances the world's state
+        (positions, shadowing, fading draws): profile a world that serves nothing else.
+
+        Args:
+            actions: (B, D, 2) actions for the 'mobility' stage.
+        """
+        if not self.started:
+            raise RuntimeError("stage_calls() before reset(): call reset() first")
+        actions = self.check_actions(actions)
+        ues = self._place_ues()
+        rx, fading = self._link_power(ues), self._fading()
+        ue_sinr_db, _, _ = self._radio(rx, fading)
+        aoa = self._aoa(ues)
+        return {
+            "mobility": lambda: (self._move_uavs(actions), self._place_ues()),
+            "channel": lambda: (self._link_power(ues), self.channel.advance_shadowing(self.rng["shadowing"])),
+            "fading": self._fading,
+            "metrics": lambda: self._radio(rx, fading),
+            "aoa": lambda: self._aoa(ues),
+            "observation": lambda: self._observe(ue_sinr_db, aoa),
+        }
+
+    # The stages below are what a step costs; `stage_calls` hands them out for profiling.
+
+    def _move_uavs(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mobility: apply actions and the step's wind; returns (wind, drift, commanded moves)."""
+        moves = self.action_mapping.move(actions, self.config.uavs.r_max)
         wind = self.wind[self.t]
         previous = self.position
         self.position = self.kinematics.step(previous, moves, wind)
@@ -235,7 +311,7 @@ class World:
                          else self.position)
         scaled = self.encoder.scale_positions(self.estimate)[:, :, None, :]
         self.scaled_history = np.concatenate((scaled, self.scaled_history[:, :, :-1]), axis=2)
-        return wind, norm2d(uncommanded)
+        return wind, norm2d(uncommanded), moves
 
     def _place_ues(self) -> np.ndarray:
         """Mobility: UE positions (B, H, N, 2) at the current step."""
@@ -266,18 +342,18 @@ class World:
         """Observation: encode history, mean SINR and AoA."""
         return self.encoder.encode(self.scaled_history, axis_mean(ue_sinr_db, -1), *aoa)
 
-    def _measure(self, wind: np.ndarray, drift: np.ndarray) -> WorldStep:
+    def _measure(self, wind: np.ndarray, drift: np.ndarray, moves: np.ndarray) -> WorldStep:
         """Radio, observation and reward at the current positions."""
         ues = self._place_ues()
         ue_sinr_db, rates, share = self._radio(self._link_power(ues), self._fading())
-        r_fair = share.sum(axis=-1)
+        r_fair = fair_rate_from_shares(share)
         sum_rate = sum_throughput_mbps(rates)
         observation = self._observe(ue_sinr_db, self._aoa(ues))
         return WorldStep(
             t=self.t, truncated=self.t >= self.max_steps, observation=observation,
-            reward=rewards(self.config.reward, r_fair, share, sum_rate),
+            reward=self.reward_kind(self.config.reward, r_fair, share, sum_rate),
             uav_position=self.position, uav_position_estimate=self.estimate,
             hotspot_centre=self.batched_tracks[self.t].copy(), ue_position=ues,
-            wind=wind, drift=drift, ue_sinr_db=ue_sinr_db, ue_rate_mbps=rates, fair_share=share,
+            wind=wind, drift=drift, move=moves, ue_sinr_db=ue_sinr_db, ue_rate_mbps=rates, fair_share=share,
             r_fair=r_fair, sum_throughput_mbps=sum_rate,
         )

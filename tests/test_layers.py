@@ -1,0 +1,92 @@
+"""Layers and shared helpers: the library never imports the application, the bench package uses
+public hooks and RunDir only, and the one atomic writer and markdown-table writer."""
+
+from __future__ import annotations
+
+import ast
+import os
+from pathlib import Path
+
+import pytest
+
+from uav_marl.bench import core_step_cost
+from uav_marl.config import atomic_path, atomic_write_text
+from uav_marl.tables import markdown_table
+
+ROOT = Path(__file__).resolve().parent.parent
+LIBRARY = [*sorted((ROOT / "uav_marl" / "config").glob("*.py")), *sorted((ROOT / "uav_marl" / "core").glob("*.py")),
+           *sorted((ROOT / "wrappers").glob("*.py")),
+           *(ROOT / "uav_marl" / name for name in ("__init__.py", "env.py", "controllers.py", "evaluation.py",
+                                                   "policy.py", "render.py", "tables.py"))]
+"""The library layer (ARCHITECTURE.md): config, core, the faces, controllers, evaluation, policy."""
+APPLICATION = ("uav_marl.train", "uav_marl.cli", "uav_marl.report", "uav_marl.bench", "uav_marl.demo",
+               "uav_marl.animate", "uav_marl.analysis", "uav_marl.study")
+TOP_LEVEL_IMPORTS_ONLY = [*sorted((ROOT / "uav_marl" / "bench").glob("*.py")), ROOT / "uav_marl" / "animate.py",
+                          ROOT / "uav_marl" / "analysis.py", ROOT / "train" / "algorithms.py"]
+"""Application modules that import at the top of the file only (the rest follow, see the report)."""
+
+
+def imported_modules(tree: ast.AST) -> list[str]:
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.append(node.module)
+    return names
+
+
+@pytest.mark.parametrize("path", LIBRARY, ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_library_never_imports_the_application(path):
+    imports = imported_modules(ast.parse(path.read_text()))
+    assert not [m for m in imports if m.startswith(APPLICATION)]
+
+
+@pytest.mark.parametrize("path", TOP_LEVEL_IMPORTS_ONLY, ids=lambda p: str(p.relative_to(ROOT)))
+def test_application_modules_import_at_the_top(path):
+    tree = ast.parse(path.read_text())
+    nested = [node.lineno for node in ast.walk(tree) if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+              for inner in ast.walk(node) if isinstance(inner, (ast.Import, ast.ImportFrom))]
+    assert not nested, f"imports inside functions at lines {nested}"
+
+
+def test_bench_uses_public_hooks_and_the_run_directory_object():
+    for path in sorted((ROOT / "uav_marl" / "bench").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        private = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)
+                   and node.attr.startswith("_") and not node.attr.startswith("__")
+                   and not (isinstance(node.value, ast.Name) and node.value.id == "torch")]
+        assert not private, (path.name, private)
+        strings = [node.value for node in ast.walk(tree)
+                   if isinstance(node, ast.Constant) and isinstance(node.value, str)]
+        for name in ("manifest.json", "config.yaml", "train.csv", "eval.csv", "final_model.zip"):
+            assert not [s for s in strings if name in s], (path.name, name)
+
+
+def test_core_step_cost_times_every_stage_through_the_hook():
+    row = core_step_cost(1, repeats=1)
+    assert row["B"] == 1 and row["step (us)"] > 0
+    for stage in ("mobility", "channel", "fading", "metrics", "aoa", "observation"):
+        assert row[f"{stage} (us)"] > 0
+
+
+def test_atomic_writes_keep_the_old_file_on_failure_and_honour_the_umask(tmp_path):
+    target = tmp_path / "sub" / "table.md"
+    atomic_write_text(target, "old\n")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        assert tmp.suffix == ".md" and tmp.parent == target.parent
+        tmp.write_text("half")
+        raise RuntimeError("writer failed")
+    assert target.read_text() == "old\n" and sorted(p.name for p in target.parent.iterdir()) == ["table.md"]
+    previous = os.umask(0o022)
+    try:
+        atomic_write_text(target, "new\n")
+    finally:
+        os.umask(previous)
+    assert target.read_text() == "new\n" and (target.stat().st_mode & 0o777) == 0o644
+
+
+def test_markdown_table():
+    rows = [{"name": "a", "value": 1234.5, "share": 0.123456}, {"name": "b", "share": 2}]
+    assert markdown_table(rows) == ("| name | value | share |\n|---|---|---|\n| a | 1,234 | 0.123 |\n| b |  | 2 |")
+    assert markdown_table(rows, ["share"], formatter=repr) == "| share |\n|---|\n| 0.123456 |\n| 2 |"

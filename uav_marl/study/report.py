@@ -9,6 +9,7 @@ left out of every aggregate.
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import os
@@ -20,7 +21,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from tqdm import tqdm
 
+from uav_marl.bench.timing import cpu_model
 from uav_marl.config import EVAL_SCENARIOS, ConfigError, EnvConfig, atomic_write_text, config_to_dict
 from uav_marl.controllers import CONTROLLERS, make_controller
 from uav_marl.evaluation import EVAL_SEED, evaluate, run_episodes, wind_sweep, write_frame
@@ -37,6 +40,7 @@ from uav_marl.study.final_eval import (
     sweep_file,
 )
 from uav_marl.study.spec import StudySpec, read_spec_file, spec_from_dict
+from uav_marl.tables import markdown_table
 from uav_marl.train.config import make_train_config
 from uav_marl.train.rundir import RunDir
 
@@ -79,8 +83,6 @@ def _train_tail(train: pd.DataFrame, fraction: float = 0.1) -> dict[str, float]:
 
 def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progress: bool = True) -> StudyData:
     """Final-evaluate every finished trial (cached in the trial) and gather its metrics."""
-    from tqdm import tqdm
-
     study_dir = Path(study_dir)
     if not (study_dir / "study.yaml").is_file():
         raise ConfigError(f"{study_dir}: not a study directory (no study.yaml); `uav-marl study run` makes one")
@@ -457,31 +459,18 @@ def time_to_target_figure(ttt: pd.DataFrame, arms: Sequence[str], budget_episode
 # --- the report ----------------------------------------------------------------------------------
 
 
-def markdown_table(frame: pd.DataFrame) -> str:
-    """A plain markdown table of a DataFrame's values as they print."""
-    header = "| " + " | ".join(map(str, frame.columns)) + " |"
-    lines = [header, "|" + "---|" * len(frame.columns)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines)
+def frame_table(frame: pd.DataFrame) -> str:
+    """A DataFrame as a markdown table, its values as they print (cells here are preformatted)."""
+    return markdown_table(frame.to_dict("records"), list(frame.columns), formatter=str)
 
 
 def machine_line() -> str:
     """CPU model and count of this machine (where the report is written)."""
-    model = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def study_wall_clock(data: StudyData) -> float:
     """Minutes from the first trial's creation to the last final evaluation."""
-    import datetime
-
     created, ended = [], []
     for trial in data.spec.trials():
         run = RunDir(trial.run_dir(data.study_dir))
@@ -606,16 +595,16 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         "policy sees one transition per UAV, so the shared arms divide TD3's update-to-data ratio (and multiply "
         "PPO's minibatch) by the UAV count. Wall-clock is what each trial spent, with other trials (and other "
         "work) sharing the machine.", "",
-        markdown_table(budgets), "",
-        "## Final R_fair", "", markdown_table(final), "",
+        frame_table(budgets), "",
+        "## Final R_fair", "", frame_table(final), "",
         "Controllers on the same episodes (mean R_fair; deterministic, no seeds):", "",
-        markdown_table(refs), "", "![final scores](final_scores.png)", "",
+        frame_table(refs), "", "![final scores](final_scores.png)", "",
         "## Comparisons (probability of improvement, pooled final R_fair)", "",
         "P(x > y) is the probability that a random seed of x scores above a random seed of y, averaged over "
         "eval-a and eval-b; the verdict names a winner only when its interval excludes 0.5.", "",
-        markdown_table(pair_cells) if len(pairs) else "(no compare pairs)", "",
+        frame_table(pair_cells) if len(pairs) else "(no compare pairs)", "",
         "## The paper's claims (Sec. V)", "",
-        markdown_table(claims[["mode", "claim", "measurement", "verdict"]]), "",
+        frame_table(claims[["mode", "claim", "measurement", "verdict"]]), "",
         "Training reward is that of each algorithm's behaviour policy (TD3: the actor plus its decaying "
         "Gaussian noise; PPO: its stochastic policy), as in the paper's Fig. 2(a); every other row uses the "
         f"final models' deterministic actions. A verdict needs at least {MIN_SEEDS} seeds per arm.", "",
@@ -625,16 +614,16 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         "## Time to target", "",
         f"Target: {TARGET_FRACTION:.0%} of hover_oracle's R_fair on both eval-a and eval-b at a training evaluation "
         f"({targets[0]:.2f} / {targets[1]:.2f}). Not reached counts as infinite.", "",
-        markdown_table(ttt_summary), "", "![time to target](time_to_target.png)", "",
+        frame_table(ttt_summary), "", "![time to target](time_to_target.png)", "",
         "## Wind resilience", "",
         "R_fair of each final model minus hover_oracle's at the same mean wind speed (all wind components on), "
         "mean over seeds with its 95% interval; performance profiles normalise by hover_oracle per wind speed.", "",
         "![wind resilience](wind_resilience.png)", "", "![performance profile](performance_profile.png)", "",
-        "## Per seed", "", markdown_table(per_seed), "",
+        "## Per seed", "", frame_table(per_seed), "",
         "## The `paper` study (not run here)", "",
         "`uav-marl study run paper` trains the same arms at the paper's budget (46,000 episodes of one world, "
         "TD3 at one update per transition). Estimated cost per trial on this machine, from the rates measured "
-        "in this study:", "", markdown_table(cost), "",
+        "in this study:", "", frame_table(cost), "",
         "Launch it on a cluster: start Ray on every node (`ray start --head` on one, `ray start --address "
         "HEAD:6379` on the others), then on the head `uav-marl study run paper --out /shared/studies/paper "
         "--address HEAD:6379 --storage /shared/ray-results` (or an `s3://` / `gs://` URI); `--out` must be a "

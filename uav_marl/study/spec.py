@@ -8,7 +8,6 @@ the spec is loaded, so an unknown field fails before anything starts.
 
 from __future__ import annotations
 
-import difflib
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -18,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from uav_marl.config import ConfigError
+from uav_marl.config import ConfigError, did_you_mean
 from uav_marl.train.config import (
     TrainConfig,
     make_train_config,
@@ -138,9 +137,8 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "spec") -> StudySpec:
              f"{', '.join(SPEC_KEYS)}")
     for key in data:
         if key not in SPEC_KEYS:
-            close = difflib.get_close_matches(str(key), SPEC_KEYS, n=1)
-            raise ConfigError(f"{source}: unknown key '{key}'" + (f"; did you mean '{close[0]}'?" if close else "")
-                              + f" Valid keys: {', '.join(SPEC_KEYS)}")
+            raise ConfigError(f"{source}: unknown key '{key}'{did_you_mean(key, SPEC_KEYS)} "
+                              f"Valid keys: {', '.join(SPEC_KEYS)}")
     name = data.get("name", Path(source).stem)
     _require(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(),
              f"{source}: name: got {name!r}; allowed: letters, digits, '-' and '_'")

@@ -332,3 +332,15 @@ def test_a_bad_spec_file_fails_before_anything_starts(tmp_path, capsys):
     assert main(["study", "run", str(spec_file), "--out", str(tmp_path / "out")]) == 2
     assert "did you mean 'tau'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_engine_overhead_benchmark_measures_both_paths(tmp_path):
+    from uav_marl.bench.study_overhead import engine_overhead, run_study_overhead
+
+    row = engine_overhead(episodes=4, eval_every=2, seeds=1, preset="smoke")
+    assert row["train s (sum)"] > 0 and row["study s"] > row["final evaluations s"] > 0
+    assert row["reports per trial"] == 2 and np.isfinite(row["overhead % of a quick trial"])
+    out = tmp_path / "BENCHMARKS.md"
+    body = run_study_overhead(out, episodes=4, eval_every=2, seeds=1, preset="smoke")
+    assert "overhead s per trial" in body and "bench:study-overhead:start" in out.read_text()

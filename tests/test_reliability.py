@@ -221,7 +221,7 @@ def test_a_corrupted_checkpoint_is_reported_and_not_loaded(tmp_path, capsys):
     assert entry["name"] == entries[-2]["name"]
     assert "corrupted or truncated" in capsys.readouterr().err
     for e in entries:
-        (tmp_path / "run" / "checkpoints" / e["name"] / "state.pkl").write_bytes(b"garbage")
+        (tmp_path / "run" / "checkpoints" / e["name"] / "state.json").write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="no valid checkpoint"):
         Trainer.resume(tmp_path / "run")._latest_valid_checkpoint()
     final = tmp_path / "run" / "final_model.zip"

@@ -8,10 +8,12 @@ evaluation every 500 episodes), ``quick`` (a real learning run of minutes on 2 C
 from __future__ import annotations
 
 import dataclasses
-import difflib
+import hashlib
+import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import tyro
@@ -169,6 +171,17 @@ class TrainConfig(Section):
         """SB3 environments per world: 1 centralized, one per UAV shared."""
         return 1 if self.run.mode == "centralized" else self.env.n_uavs
 
+    def _check(self) -> None:
+        if self.run.algo == "td3":
+            td3 = self.td3
+            if td3.buffer_size < td3.batch_size:
+                raise ConfigError(f"td3.buffer_size: got {td3.buffer_size}; allowed: at least td3.batch_size = "
+                                  f"{td3.batch_size} (a batch is drawn from the buffer)")
+            if td3.warmup_steps >= self.total_steps:
+                raise ConfigError(f"td3.warmup_steps: got {td3.warmup_steps}; allowed: fewer than the run's "
+                                  f"{self.total_steps} environment steps, or TD3 never learns (lower it or "
+                                  "raise run.episodes)")
+
 
 TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -202,20 +215,66 @@ def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+CONFIG_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def check_config_file(path: str | os.PathLike, what: str = "config file") -> Path:
+    """Raise a one-line ConfigError unless `path` is a readable, non-empty YAML/JSON text file.
+
+    Names the problem and the fix: missing, a directory, unreadable, binary, or empty (an empty
+    file would otherwise mean "all defaults", i.e. the paper's 46k-episode run).
+    """
+    path = Path(path)
+    if path.suffix not in CONFIG_SUFFIXES:
+        raise ConfigError(f"{path}: unknown {what} type '{path.suffix}'; allowed: {', '.join(CONFIG_SUFFIXES)}")
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such {what}; check the path") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a {what}") from None
+    except PermissionError:
+        raise ConfigError(f"{path}: permission denied; make the {what} readable (chmod u+r)") from None
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot be read ({err.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = "\x00"
+    if "\x00" in text:
+        raise ConfigError(f"{path}: not a text file (binary data); give a YAML or JSON {what}")
+    if all(not line.strip() or line.lstrip().startswith("#") for line in text.splitlines()):
+        raise ConfigError(f"{path}: is empty; write the settings into it, or name a preset instead")
+    return path
+
+
+def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict[str, Any]:
+    """`read_mapping` after `check_config_file`, with one-line errors naming the file."""
+    path = check_config_file(path, what)
+    try:
+        data = read_mapping(path)
+    except ConfigError as err:
+        raise ConfigError(" ".join(str(err).split())) from None
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: holds a {type(data).__name__}; expected a mapping of sections")
+    return data
+
+
 def train_config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
-    """Strictly build a TrainConfig from nested mappings (unknown keys are refused)."""
+    """Strictly build a TrainConfig from nested mappings (unknown keys are refused).
+
+    The config package's strict section parser does the work, for the training sections
+    and for ``env``, a nested EnvConfig (a mapping, or an EnvConfig as it is).
+    """
     if not isinstance(data, Mapping):
         raise ConfigError(f"train config: got {type(data).__name__}; expected a mapping")
-    allowed = [*TRAIN_SECTIONS, "env"]
-    for key in data:
-        if key not in allowed:
-            close = difflib.get_close_matches(str(key), allowed, n=1)
-            raise ConfigError(f"unknown key '{key}'" + (f"; did you mean '{close[0]}'?" if close else "")
-                              + f" Valid keys: {', '.join(allowed)}")
-    sections = {name: section_from_dict(cls, data[name], f"{name}.") for name, cls in TRAIN_SECTIONS.items()
-                if name in data}
-    env = config_from_dict(data.get("env", {}))
-    return TrainConfig(env=env, **sections)
+    sections: dict[str, Any] = dict(data)
+    for name, cls in TRAIN_SECTIONS.items():
+        if name in sections:
+            sections[name] = section_from_dict(cls, sections[name], f"{name}.")
+    if "env" in sections and not isinstance(sections["env"], EnvConfig):
+        sections["env"] = config_from_dict(sections["env"])
+    return section_from_dict(TrainConfig, sections)
 
 
 def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
@@ -225,10 +284,27 @@ def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
     return data
 
 
+def _resolve_env(env: EnvConfig | Mapping[str, Any] | str | os.PathLike) -> EnvConfig | Mapping[str, Any] | str:
+    if isinstance(env, (str, os.PathLike)) and Path(env).suffix in CONFIG_SUFFIXES:
+        return read_config_file(env, "environment config")
+    return env
+
+
+def resolve_env_config(env: EnvConfig | Mapping[str, Any] | str | os.PathLike, **overrides: Any) -> EnvConfig:
+    """`make_config` for an environment given by the user: a file is checked first (missing,
+    empty, binary or unreadable files are one-line errors naming the file)."""
+    return make_config(_resolve_env(env), **overrides)
+
+
 def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "paper",
                       env: EnvConfig | Mapping[str, Any] | str | None = None,
                       **overrides: Any) -> TrainConfig:
     """Resolve a TrainConfig from a preset name (or a YAML/JSON file or mapping) and overrides.
+
+    A TrainConfig is sections (run, td3, ppo) plus ``env``, a nested EnvConfig: overrides of
+    the training sections are set in the nested mapping and parsed by the config package's
+    strict section parser, and ``env__...`` overrides go to `make_config`, the one resolver of
+    environment overrides (wind presets, n_uavs, max_cycles and all).
 
     Args:
         preset: 'paper', 'quick', 'smoke', a path, or a nested mapping.
@@ -236,7 +312,7 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
             paper's; a training preset's own env overrides (such as smoke's short episodes)
             still apply on top.
         **overrides: ``section=dict(...)`` or ``section__field=value`` for run/td3/ppo, and
-            ``env__<section>__<field>=value`` for the environment (applied last).
+            ``env__<section>__<field>=value`` (any `make_config` override after ``env__``).
 
     Raises:
         ConfigError: naming the offending key or field and what is allowed.
@@ -247,24 +323,25 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
         data = _merge(train_config_to_dict(TrainConfig()), TRAIN_PRESETS[preset or "paper"])
     elif isinstance(preset, Mapping):
         data = train_config_to_dict(train_config_from_dict(preset))
-    elif isinstance(preset, (str, os.PathLike)) and str(preset).endswith((".yaml", ".yml", ".json")):
-        data = train_config_to_dict(train_config_from_dict(read_mapping(preset)))
+    elif isinstance(preset, (str, os.PathLike)) and Path(preset).suffix in CONFIG_SUFFIXES:
+        data = train_config_to_dict(train_config_from_dict(read_config_file(preset, "training config")))
     else:
-        raise ConfigError(f"preset: got {preset!r}; allowed: {', '.join(TRAIN_PRESETS)} or a YAML/JSON path")
+        raise ConfigError(f"preset: got {str(preset)!r}; allowed: {', '.join(TRAIN_PRESETS)} or a YAML/JSON path")
     env_overrides: dict[str, Any] = {}
     for key, value in overrides.items():
         section, sep, name = key.replace("__", ".").partition(".")
         if section == "env" and sep:
             env_overrides[name] = value
-        elif section in TRAIN_SECTIONS and sep:
-            data[section][name] = value
-        elif section in TRAIN_SECTIONS and isinstance(value, Mapping):
-            data[section].update(value)
+        elif sep:
+            data.setdefault(section, {})
+            if isinstance(data[section], dict):
+                data[section][name] = value
+        elif isinstance(value, Mapping) and isinstance(data.get(section), dict):
+            data[section] = _merge(data[section], value)
         else:
-            raise ConfigError(f"unknown override '{key}'; allowed: run, td3 or ppo as section=dict(...) or "
-                              "section__field=value, and env__<section>__<field>=value")
-    base_env = config_from_dict(data["env"]) if env is None else make_config(env, **preset_env)
-    data["env"] = config_to_dict(make_config(base_env, **env_overrides))
+            data[section] = value  # refused below, by name, unless it is a section mapping
+    base_env = config_from_dict(data["env"]) if env is None else resolve_env_config(env, **preset_env)
+    data["env"] = make_config(base_env, **env_overrides)
     return train_config_from_dict(data)
 
 
@@ -274,5 +351,32 @@ def save_train_config(config: TrainConfig, path: str | os.PathLike) -> None:
 
 
 def load_train_config(path: str | os.PathLike) -> TrainConfig:
-    """Load a TrainConfig written by `save_train_config`."""
-    return train_config_from_dict(read_mapping(path))
+    """Load a TrainConfig written by `save_train_config` (one-line errors naming the file)."""
+    return train_config_from_dict(read_config_file(path, "training config"))
+
+
+def flat_config(config: TrainConfig) -> dict[str, Any]:
+    """``{"section.field": value}`` of every field (env fields as ``env.section.field``)."""
+    flat: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for key, item in value.items():
+                walk(f"{prefix}.{key}" if prefix else key, item)
+        else:
+            flat[prefix] = value
+
+    walk("", train_config_to_dict(config))
+    return flat
+
+
+def config_digest(config: TrainConfig) -> str:
+    """SHA-256 of the config's canonical JSON: equal digests, equal configs."""
+    text = json.dumps(train_config_to_dict(config), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def config_differences(first: TrainConfig, second: TrainConfig) -> list[str]:
+    """The dotted names of the fields in which two configs differ."""
+    a, b = flat_config(first), flat_config(second)
+    return [name for name in a if a[name] != b.get(name)]

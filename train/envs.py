@@ -33,7 +33,8 @@ def simulators(venv: VecEnv) -> list[Any]:
 
 
 def capture_env_state(venv: VecEnv) -> list[dict[str, Any]]:
-    """Simulation state of every simulator in `venv` (picklable)."""
+    """Simulation state of every simulator in `venv` (worlds, generators, last steps: data and
+    uav_marl objects, which `uav_marl.train.checkpoint.encode_state` stores without pickle)."""
     return [sim.get_sim_state() for sim in simulators(venv)]
 
 

@@ -8,6 +8,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from uav_marl.core import World, WorldStep
+from uav_marl.train.checkpoint import load_run
 
 
 class TrainedPolicy:
@@ -17,8 +18,11 @@ class TrainedPolicy:
     shared models see each UAV's observation and output its 2 numbers.
     """
 
-    def __init__(self, model: BaseAlgorithm, mode: str, name: str) -> None:
+    def __init__(self, model: BaseAlgorithm, mode: str, name: str, source: dict[str, str] | None = None) -> None:
         self.model, self.mode, self.name = model, mode, name
+        self.source = source
+        """Where the model came from ({"run", "model", "model_sha256"}; None: built in memory).
+        Evaluations record it, so that a report can check what it is given."""
 
     def reset(self, world: World) -> None:
         pass
@@ -32,8 +36,7 @@ class TrainedPolicy:
 
 
 def load_policy(run_dir: str | Path, name: str | None = None) -> TrainedPolicy:
-    """The final model of a run (or its latest valid checkpoint if it did not finish)."""
-    from uav_marl.train.runner import load_run_model
-
-    model, config = load_run_model(run_dir)
-    return TrainedPolicy(model, config.run.mode, name or f"{config.run.algo}-{config.run.mode}")
+    """The final model of a run (or its latest valid checkpoint if it did not finish), verified
+    against the manifest's checksums and loaded without unpickling anything."""
+    model, config, source = load_run(run_dir)
+    return TrainedPolicy(model, config.run.mode, name or f"{config.run.algo}-{config.run.mode}", source)

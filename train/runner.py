@@ -5,15 +5,10 @@ boundary is a consistent point: all worlds have just reset and SB3 has just trai
 evaluations and checkpoints happen there. Ctrl-C finishes the current chunk, checkpoints and
 exits; a second Ctrl-C aborts at once (the last checkpoint stands).
 
-Run directory::
-
-    config.yaml            the resolved TrainConfig (env included)
-    manifest.json          versions, seed, command, progress, checkpoints with checksums
-    metrics/train.csv      one row per training episode
-    metrics/eval.csv       one row per evaluation episode (eval-a, eval-b) at each evaluation point
-    tb/                    TensorBoard logs (our metrics and SB3's losses)
-    checkpoints/ckpt_*/    model.zip, replay_buffer.npz (TD3), state.pkl
-    final_model.zip        the trained model
+The run directory's layout and lock are `uav_marl.train.rundir.RunDir`'s. A resume trusts only
+what the run wrote: config.yaml must be the config the run recorded (a digest in the manifest,
+the full config in each checkpoint), the options given with it are validated and applied only
+where `RESUMABLE_FIELDS` allows, and the metrics files are put back to the checkpoint's copies.
 """
 
 from __future__ import annotations
@@ -27,10 +22,15 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import gymnasium
+import numpy
+import pettingzoo
+import stable_baselines3
+import supersuit
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -40,32 +40,25 @@ from tqdm import tqdm
 import uav_marl
 from uav_marl.config import EVAL_SCENARIOS
 from uav_marl.evaluation import run_episodes
-from uav_marl.train.algorithms import algorithm_class, build_model, learn_cadence, td3_cadence
-from uav_marl.train.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    read_manifest,
-    save_checkpoint,
-    sha256,
-    verify_checkpoint,
-    write_manifest,
+from uav_marl.train.algorithms import build_model, learn_cadence, td3_cadence
+from uav_marl.train.checkpoint import load_checkpoint, load_run, read_checkpoint_state, save_checkpoint
+from uav_marl.train.config import (
+    TrainConfig,
+    config_differences,
+    config_digest,
+    make_train_config,
+    train_config_to_dict,
 )
-from uav_marl.train.config import TrainConfig, load_train_config, save_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.metrics_log import MetricsLog
 from uav_marl.train.policy import TrainedPolicy
+from uav_marl.train.rundir import RunDir, RunDirError, sha256
 
 StopRule = Callable[[dict[str, Any], list[dict[str, Any]]], bool]
 
 
 def package_versions() -> dict[str, str]:
     """Versions of Python and the packages a result depends on."""
-    import gymnasium
-    import numpy
-    import pettingzoo
-    import stable_baselines3
-    import supersuit
-
     return {"python": platform.python_version(), "uav_marl": uav_marl.__version__, "numpy": numpy.__version__,
             "torch": torch.__version__, "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
             "stable_baselines3": stable_baselines3.__version__, "supersuit": getattr(supersuit, "__version__", "?")}
@@ -99,56 +92,120 @@ class EpisodeRecorder(BaseCallback):
         return rows
 
 
+RESUMABLE_FIELDS = ("run.episodes", "run.progress", "run.keep_checkpoints")
+"""What `--resume` may change: the budget (more episodes extend a run, a finished one included;
+fewer stop it earlier, though not before what it has trained), the progress display and how
+many checkpoints are kept. Everything else would make the resumed run a different run; it is
+refused, naming the options. An extended TD3 run keeps the exploration schedule of the budget
+it started with (the noise is at its end value from then on)."""
+
+
+class ResumeError(RunDirError):
+    """A run cannot be resumed as asked (edited config.yaml, options --resume cannot apply)."""
+
+
 class Trainer:
-    """Trains one configuration into a run directory, or resumes one."""
+    """Trains one configuration into a run directory, or resumes one.
+
+    Training and resuming hold the run directory's lock from start to end: a second writer is
+    refused at once, naming the holder.
+    """
 
     def __init__(self, config: TrainConfig, run_dir: str | Path, command: str | None = None) -> None:
         self.config = config
-        self.run_dir = Path(run_dir)
+        self.run = RunDir(run_dir)
+        self.run_dir = self.run.path
+        self.manifest_path = self.run.manifest_file
         self.command = command or " ".join(sys.argv)
         self.interrupted = False
-        self.manifest_path = self.run_dir / "manifest.json"
+        self.resume_overrides: dict[str, Any] = {}
 
     @classmethod
-    def resume(cls, run_dir: str | Path) -> Trainer:
-        """A trainer for the run in `run_dir` (call ``train(resume=True)`` to continue it)."""
-        run_dir = Path(run_dir)
-        trainer = cls(load_train_config(run_dir / "config.yaml"), run_dir)
-        trainer.manifest = read_manifest(trainer.manifest_path)
+    def resume(cls, run_dir: str | Path, overrides: Mapping[str, Any] | None = None) -> Trainer:
+        """A trainer for the run in `run_dir` (call ``train(resume=True)`` to continue it).
+
+        Args:
+            overrides: ``section__field=value`` changes to apply on resume; only
+                `RESUMABLE_FIELDS` may change, after the whole config is validated again.
+        """
+        run = RunDir(run_dir).check_run()
+        trainer = cls(run.config(), run.path)
+        trainer.manifest = run.manifest()
+        trainer.resume_overrides = dict(overrides or {})
         return trainer
 
     # --- set-up -------------------------------------------------------------------------------
 
     def _start_fresh(self) -> None:
-        if self.manifest_path.exists():
-            raise FileExistsError(f"{self.run_dir} already holds a run; resume it with --resume "
-                                  f"{self.run_dir} or choose another --run-dir")
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        save_train_config(self.config, self.run_dir / "config.yaml")
+        self.run.check_new()
+        if self.run.exists():
+            print(f"uav-marl: {self.run_dir} holds a run that never reached its first checkpoint; starting it over",
+                  file=sys.stderr)
+        self.run.write_config(self.config)
         self.manifest = {
             "versions": package_versions(), "seed": self.config.run.seed, "algo": self.config.run.algo,
             "mode": self.config.run.mode, "command": self.command, "finished": False, "checkpoints": [],
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "config_sha256": config_digest(self.config),
         }
 
     def _latest_valid_checkpoint(self) -> dict[str, Any]:
-        problems = []
-        for entry in reversed(self.manifest["checkpoints"]):
-            try:
-                verify_checkpoint(self.run_dir / "checkpoints" / entry["name"], entry["files"])
-                for problem in problems:
-                    print(f"uav-marl: skipped {problem}", file=sys.stderr)
-                return entry
-            except CheckpointError as err:
-                problems.append(str(err))
-        raise CheckpointError(f"{self.run_dir}: no valid checkpoint to resume from"
-                              + (": " + "; ".join(problems) if problems else " (none was written)"))
+        return self.run.latest_valid_checkpoint(self.manifest)
 
     def _fresh_state(self) -> dict[str, Any]:
         run = self.config.run
         return {"chunk": 0, "episodes": 0, "next_eval": run.eval_every_episodes,
                 "next_checkpoint": run.checkpoint_every_episodes, "rows": {"train": 0, "eval": 0},
                 "wall_seconds": 0.0}
+
+    def _prepare_resume(self) -> tuple[dict[str, Any], dict[str, Any]] | None:
+        """Check the run against its latest valid checkpoint and apply the resume options;
+        returns (checkpoint entry, checkpoint state), or None when there is nothing to do."""
+        run = self.run
+        self.manifest = run.manifest()
+        on_disk = run.config()
+        entry = self._latest_valid_checkpoint()
+        checkpoint = run.checkpoint(entry["name"])
+        state = read_checkpoint_state(checkpoint, entry["files"])
+        recorded = state["config"]
+        if config_digest(on_disk) not in (config_digest(recorded), self.manifest.get("config_sha256")):
+            edited = ", ".join(config_differences(recorded, on_disk))
+            raise ResumeError(f"{run.config_file} was edited after the run wrote it ({edited} differ from checkpoint "
+                              f"{checkpoint.name}); restore it, or give a change --resume accepts as an option "
+                              f"({', '.join(RESUMABLE_FIELDS)})")
+        drift = [f for f in config_differences(recorded, on_disk) if f not in RESUMABLE_FIELDS]
+        if drift:
+            raise ResumeError(f"{run.config_file}: {', '.join(drift)} differ from checkpoint {checkpoint.name}; "
+                              "restore config.yaml")
+        wanted = make_train_config(train_config_to_dict(on_disk), **self.resume_overrides)
+        refused = [f for f in config_differences(on_disk, wanted) if f not in RESUMABLE_FIELDS]
+        if refused:
+            raise ResumeError(f"--resume continues the run as it was configured; it cannot change {', '.join(refused)} "
+                              f"(it may change {', '.join(RESUMABLE_FIELDS)}); train a new run for the rest")
+        done = state["trainer"]["episodes"]
+        if wanted.run.episodes < done:
+            raise ResumeError(f"run.episodes: got {wanted.run.episodes}; the run has already trained {done} episodes "
+                              "(a run can be extended, not shortened below what it has done)")
+        finished = bool(self.manifest.get("finished"))
+        extended = wanted.run.episodes != on_disk.run.episodes
+        if finished and wanted.run.episodes <= done:
+            print(f"uav-marl: {self.run_dir} has already finished; nothing to resume (give --run.episodes N "
+                  f"above {done} to extend it)", file=sys.stderr)
+            return None
+        if wanted != on_disk:
+            self.manifest["config_sha256"] = config_digest(wanted)
+            if finished:
+                self.manifest["finished"] = False
+                self.manifest.pop("final_model", None)
+            run.write_manifest(self.manifest)  # first the digest, then the file: a crash between leaves either
+            run.write_config(wanted)
+            if extended:
+                print(f"uav-marl: {self.run_dir}: run.episodes {on_disk.run.episodes} -> {wanted.run.episodes}",
+                      file=sys.stderr)
+        if extended:
+            state["trainer"].pop("total_chunks", None)  # a stop rule's end no longer stands
+        self.config = wanted
+        return entry, state
 
     # --- the run --------------------------------------------------------------------------------
 
@@ -159,23 +216,35 @@ class Trainer:
             resume: continue from the last valid checkpoint instead of starting afresh.
             stop: called after every evaluation with the run state and the evaluation rows;
                 returning True ends the run there (it is then finished, like a completed one).
+
+        Raises:
+            RunLockedError: another process is training in this run directory.
+            RunDirError: the directory cannot hold this run or cannot be resumed (one line).
         """
-        cfg, run = self.config, self.config.run
+        if not resume:
+            self.run.check_new()
+        with self.run.lock(self.command):
+            return self._train(resume, stop)
+
+    def _train(self, resume: bool, stop: StopRule | None) -> Path:
         if resume:
-            self.manifest = read_manifest(self.manifest_path)
-            if self.manifest.get("finished"):
-                print(f"uav-marl: {self.run_dir} has already finished; nothing to resume", file=sys.stderr)
+            prepared = self._prepare_resume()
+            if prepared is None:
                 return self.run_dir
+            entry, checkpoint_state = prepared
+            print(f"uav-marl: resuming {self.run_dir} from checkpoint {entry['name']}", file=sys.stderr)
+        cfg, run = self.config, self.config.run
         torch.set_num_threads(run.torch_threads)
         venv = make_vec_env(cfg)
         if resume:
-            entry = self._latest_valid_checkpoint()
-            model, state = load_checkpoint(self.run_dir / "checkpoints" / entry["name"], entry["files"],
-                                           run.algo, venv)
+            checkpoint = self.run.checkpoint(entry["name"])
+            model = load_checkpoint(checkpoint, checkpoint_state, cfg, venv)
+            state = checkpoint_state["trainer"]
         else:
+            checkpoint = None
             self._start_fresh()
             model, state = build_model(cfg, venv), self._fresh_state()
-        model.set_logger(configure_sb3_logger(str(self.run_dir / "tb" / "sb3"), ["tensorboard"]))
+        model.set_logger(configure_sb3_logger(str(self.run.tb_sb3_dir), ["tensorboard"]))
         n_envs = venv.num_envs
         chunk_steps = learn_cadence(cfg, n_envs)
         episodes_per_chunk = chunk_steps // cfg.env.episode.max_steps * run.num_worlds
@@ -185,7 +254,9 @@ class Trainer:
             self.manifest["update_cadence"] = {
                 "train_freq_vector_steps": train_freq, "gradient_steps": gradient_steps,
                 "update_to_data": gradient_steps / (train_freq * n_envs)}
-        log = MetricsLog(self.run_dir, counts=state["rows"] if resume else None)
+        log = MetricsLog(self.run, checkpoint=checkpoint)
+        if log.counts != state["rows"]:
+            raise RuntimeError(f"metrics rows {log.counts} after restoring, checkpoint says {state['rows']}")  # a bug
         bar = tqdm(total=total_chunks * chunk_steps * n_envs, initial=state["chunk"] * chunk_steps * n_envs,
                    unit="step", desc=f"{run.algo}-{run.mode}", disable=not run.progress, dynamic_ncols=True)
         recorder = EpisodeRecorder(cfg.agents_per_world, state["episodes"], bar)
@@ -225,14 +296,13 @@ class Trainer:
             print(f"uav-marl: interrupted after {state['episodes']} episodes; checkpoint saved. "
                   f"Continue with: uav-marl train --resume {self.run_dir}", file=sys.stderr)
             return self.run_dir
-        final = self.run_dir / "final_model.zip"
-        partial = self.run_dir / ".final_model.tmp.zip"
+        final, partial = self.run.final_model, self.run.final_model_partial
         model.save(partial)
         with open(partial, "rb") as handle:
             os.fsync(handle.fileno())
         os.replace(partial, final)  # a reader never sees half a model
         self.manifest.update(finished=True, final_model={"file": final.name, "sha256": sha256(final)})
-        write_manifest(self.manifest_path, self.manifest)
+        self.run.write_manifest(self.manifest)
         return self.run_dir
 
     def evaluate(self, model: BaseAlgorithm, state: dict[str, Any], env_steps: int) -> list[dict[str, Any]]:
@@ -248,18 +318,19 @@ class Trainer:
 
     def checkpoint(self, model: BaseAlgorithm, venv: Any, state: dict[str, Any]) -> None:
         """Save a checkpoint, record it in the manifest, and drop the oldest beyond the limit."""
-        name = f"ckpt_{state['episodes']:09d}"
-        folder = self.run_dir / "checkpoints" / name
-        checksums = save_checkpoint(folder, model, venv, dict(state))
+        name = RunDir.checkpoint_name(state["episodes"])
+        checksums = save_checkpoint(self.run.checkpoint(name), model, venv, dict(state), self.config, self.run)
+        digest = config_digest(self.config)
         entries = [e for e in self.manifest["checkpoints"] if e["name"] != name]
         entries.append({"name": name, "episodes": state["episodes"], "env_steps": model.num_timesteps,
-                        "files": checksums})
+                        "files": checksums, "config_sha256": digest})
         keep = self.config.run.keep_checkpoints
         dropped, self.manifest["checkpoints"] = entries[:-keep], entries[-keep:]
         self.manifest["progress"] = {"episodes": state["episodes"], "env_steps": model.num_timesteps}
-        write_manifest(self.manifest_path, self.manifest)
+        self.manifest["config_sha256"] = digest
+        self.run.write_manifest(self.manifest)
         for entry in dropped:
-            old = self.run_dir / "checkpoints" / entry["name"]
+            old = self.run.checkpoint_dir(entry["name"])
             if old.exists():
                 shutil.rmtree(old)
 
@@ -286,22 +357,17 @@ def train(config: TrainConfig, run_dir: str | Path, command: str | None = None) 
     return Trainer(config, run_dir, command).train()
 
 
-def resume(run_dir: str | Path) -> Path:
-    """Continue the run in `run_dir` from its last valid checkpoint."""
-    return Trainer.resume(run_dir).train(resume=True)
+def resume(run_dir: str | Path, **overrides: Any) -> Path:
+    """Continue the run in `run_dir` from its last valid checkpoint.
+
+    Args:
+        **overrides: changes of `RESUMABLE_FIELDS` as ``run__episodes=N`` etc. (validated;
+            any other change is refused).
+    """
+    return Trainer.resume(run_dir, overrides).train(resume=True)
 
 
 def load_run_model(run_dir: str | Path) -> tuple[BaseAlgorithm, TrainConfig]:
     """The run's final model (or its latest valid checkpoint) and its config, verified."""
-    run_dir = Path(run_dir)
-    trainer = Trainer.resume(run_dir)
-    final = trainer.manifest.get("final_model")
-    if final:
-        path = run_dir / final["file"]
-        if not path.is_file() or sha256(path) != final["sha256"]:
-            raise CheckpointError(f"{path}: missing or corrupted (checksum differs from the manifest)")
-    else:
-        entry = trainer._latest_valid_checkpoint()
-        path = run_dir / "checkpoints" / entry["name"] / "model.zip"
-    model = algorithm_class(trainer.config.run.algo).load(path, device="cpu")
-    return model, trainer.config
+    model, config, _ = load_run(run_dir)
+    return model, config

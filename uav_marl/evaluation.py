@@ -3,6 +3,10 @@ and sweep the mean wind speed.
 
 Episodes of one (policy, wind, scenario) run in lockstep as one batch of worlds seeded by the
 evaluation seed, so every policy meets exactly the same episodes.
+
+An evaluation cannot mislabel: every policy has one label (a mapping key; no '/' in it), a
+scenario, wind or speed given twice is an error, and `EvaluationDir` records where each
+trained policy came from (its run and model checksum), which the report checks.
 """
 
 from __future__ import annotations
@@ -18,13 +22,17 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import scipy.stats
+from tqdm import tqdm
 
 from uav_marl.config import (
     EVAL_SCENARIOS,
+    SCENARIOS,
+    WIND_PRESETS,
     ConfigError,
     EnvConfig,
     atomic_write_text,
     config_to_dict,
+    is_integer,
     make_config,
     scenario_config,
 )
@@ -67,6 +75,34 @@ class Trajectory:
     """(T,) team reward (mean over agents)"""
 
 
+def check_count(name: str, value: Any, minimum: int = 1) -> int:
+    """`value` if it is an integer >= `minimum`, else a one-line ConfigError naming `name`."""
+    if not is_integer(value) or value < minimum:
+        raise ConfigError(f"{name}: got {value!r}; allowed: an integer >= {minimum}")
+    return int(value)
+
+
+def check_distinct(name: str, values: Sequence[Any], allowed: Sequence[Any] | None = None) -> tuple[Any, ...]:
+    """`values` as a tuple if none repeats (and all are `allowed`), else a one-line ConfigError."""
+    values = tuple(values)
+    if not values:
+        raise ConfigError(f"{name}: got none; give at least one")
+    for value in values:
+        if allowed is not None and value not in allowed:
+            raise ConfigError(f"{name}: got {value!r}; allowed: {', '.join(map(str, allowed))}")
+    repeated = sorted({str(v) for v in values if values.count(v) > 1})
+    if repeated:
+        raise ConfigError(f"{name}: {', '.join(repeated)} given more than once; list each once")
+    return values
+
+
+def check_labels(labels: Sequence[str]) -> None:
+    """Policy labels: non-empty strings without '/' (they key the trajectory file)."""
+    for label in labels:
+        if not isinstance(label, str) or not label.strip() or "/" in label or label != label.strip():
+            raise ConfigError(f"policy label {label!r}: allowed: a non-empty name without '/' or surrounding spaces")
+
+
 def run_episodes(policy: Policy, config: EnvConfig, scenario: str, episodes: int = 1, seed: int = EVAL_SEED,
                  record: bool = False) -> tuple[list[dict[str, Any]], list[Trajectory]]:
     """Run `episodes` episodes of `scenario` with `policy` (one batch of worlds, in lockstep).
@@ -76,7 +112,7 @@ def run_episodes(policy: Policy, config: EnvConfig, scenario: str, episodes: int
         `record`, one `Trajectory` per episode.
     """
     cfg = scenario_config(config, scenario)
-    world = World(cfg, batch_size=episodes)
+    world = World(cfg, batch_size=check_count("episodes", episodes))
     step = world.reset(seed=seed)
     policy.reset(world)
     metrics = EpisodeMetrics(cfg.metrics, detailed=True)
@@ -112,6 +148,10 @@ def _trajectory(steps: list, actions: list, k: int, spread_index: int) -> Trajec
 def evaluate(policies: Mapping[str, Policy], config: EnvConfig, scenarios: Sequence[str] = ("eval-a", "eval-b"),
              winds: Sequence[str] = ("paper",), episodes: int = 5, seed: int = EVAL_SEED) -> pd.DataFrame:
     """Per-episode metrics of every policy on every (wind preset, scenario)."""
+    check_labels(list(policies))
+    scenarios = check_distinct("scenarios", scenarios, SCENARIOS)
+    winds = check_distinct("winds", winds, list(WIND_PRESETS))
+    check_count("episodes", episodes)
     rows = []
     for wind in winds:
         cfg = make_config(config, wind=wind)
@@ -155,6 +195,10 @@ def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
                scenarios: Sequence[str] = ("eval-a", "eval-b"), episodes: int = 3,
                seed: int = EVAL_SEED) -> pd.DataFrame:
     """R_fair (and the other metrics) against the mean wind speed, all wind components on."""
+    check_labels(list(policies))
+    speeds = check_distinct("sweep speeds", [float(s) for s in speeds])
+    scenarios = check_distinct("scenarios", scenarios, SCENARIOS)
+    check_count("sweep episodes", episodes)
     rows = []
     for speed in speeds:
         cfg = make_config(config, wind="paper", wind__constant_speed=float(speed))
@@ -182,18 +226,119 @@ def write_frame(frame: pd.DataFrame, path: str | os.PathLike) -> None:
     atomic_write_text(path, frame.to_csv(index=False))
 
 
+@dataclass(frozen=True)
+class EvaluationDir:
+    """The layout of an evaluation folder, written by `run_evaluation` and read by the report.
+
+    ::
+
+        evaluation.json              what was evaluated: labels, their runs and model checksums,
+                                     scenarios, winds, episodes, seed, env
+        episodes.csv                 one row per (policy, wind, scenario, episode)
+        summary.csv, summary.md      mean and interval per (policy, wind, scenario)
+        summary_eval_scenarios.csv   the same over eval-a and eval-b together
+        sweep.csv                    the wind-speed sweep (if run)
+        trajectories.npz             one recorded episode per (scenario, policy)
+    """
+
+    path: Path
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        object.__setattr__(self, "path", Path(path))
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    @property
+    def info_file(self) -> Path:
+        return self.path / "evaluation.json"
+
+    @property
+    def episodes_csv(self) -> Path:
+        return self.path / "episodes.csv"
+
+    @property
+    def summary_csv(self) -> Path:
+        return self.path / "summary.csv"
+
+    @property
+    def summary_md(self) -> Path:
+        return self.path / "summary.md"
+
+    @property
+    def summary_eval_csv(self) -> Path:
+        return self.path / "summary_eval_scenarios.csv"
+
+    @property
+    def sweep_csv(self) -> Path:
+        return self.path / "sweep.csv"
+
+    @property
+    def trajectories_file(self) -> Path:
+        return self.path / "trajectories.npz"
+
+    def is_evaluation(self) -> bool:
+        return self.info_file.is_file()
+
+    def check(self) -> EvaluationDir:
+        """This evaluation folder, or a one-line ConfigError saying what the path is instead."""
+        if not self.path.exists():
+            raise ConfigError(f"{self.path}: no such evaluation folder")
+        if not self.path.is_dir():
+            raise ConfigError(f"{self.path}: is a file, not an evaluation folder")
+        if not self.is_evaluation():
+            raise ConfigError(f"{self.path}: not an evaluation folder (no evaluation.json); write one with "
+                              "uav-marl evaluate ... --out DIR")
+        return self
+
+    def check_new(self) -> None:
+        """Raise unless an evaluation may be written here (new, empty, or an earlier evaluation)."""
+        if self.path.exists() and not self.path.is_dir():
+            raise ConfigError(f"{self.path}: is a file; choose a folder for the evaluation")
+        if self.path.is_dir() and not self.is_evaluation() and any(self.path.iterdir()):
+            raise ConfigError(f"{self.path}: exists and holds other files; choose a new or empty folder (an "
+                              "earlier evaluation there would be replaced)")
+
+    def info(self) -> dict[str, Any]:
+        self.check()
+        try:
+            info = json.loads(self.info_file.read_text())
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"{self.info_file}: unreadable ({str(err).splitlines()[0]}); evaluate again") from err
+        if not isinstance(info, dict):
+            raise ConfigError(f"{self.info_file}: not written by uav-marl evaluate")
+        return info
+
+    def _frame(self, path: Path) -> pd.DataFrame:
+        try:
+            return pd.read_csv(path)
+        except FileNotFoundError as err:
+            raise ConfigError(f"{self.path}: no {path.name}; evaluate again") from err
+
+    def summary_eval_scenarios(self) -> pd.DataFrame:
+        return self._frame(self.summary_eval_csv)
+
+    def sweep(self) -> pd.DataFrame | None:
+        return self._frame(self.sweep_csv) if self.sweep_csv.exists() else None
+
+    def trajectories(self) -> dict[str, dict[str, Trajectory]]:
+        if not self.trajectories_file.is_file():
+            raise ConfigError(f"{self.path}: no {self.trajectories_file.name}; evaluate again")
+        return load_trajectories(self.trajectories_file)
+
+
 def save_evaluation(out: str | os.PathLike, episodes: pd.DataFrame, summary: pd.DataFrame,
                     sweep: pd.DataFrame | None, info: Mapping[str, Any]) -> Path:
     """Write episodes.csv, summary.csv, summary.md, sweep.csv and evaluation.json into `out`."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_frame(episodes, out / "episodes.csv")
-    write_frame(summary, out / "summary.csv")
-    atomic_write_text(out / "summary.md", markdown_summary(summary) + "\n")
+    folder = EvaluationDir(out)
+    folder.path.mkdir(parents=True, exist_ok=True)
+    write_frame(episodes, folder.episodes_csv)
+    write_frame(summary, folder.summary_csv)
+    atomic_write_text(folder.summary_md, markdown_summary(summary) + "\n")
     if sweep is not None:
-        write_frame(sweep, out / "sweep.csv")
-    atomic_write_text(out / "evaluation.json", json.dumps(dict(info), indent=2, default=str) + "\n")
-    return out
+        write_frame(sweep, folder.sweep_csv)
+    atomic_write_text(folder.info_file, json.dumps(dict(info), indent=2, default=str) + "\n")
+    return folder.path
 
 
 def check_compatible(configs: Sequence[EnvConfig]) -> None:
@@ -219,7 +364,7 @@ def save_trajectories(path: str | os.PathLike, trajectories: Mapping[str, Mappin
 def load_trajectories(path: str | os.PathLike) -> dict[str, dict[str, Trajectory]]:
     """Inverse of `save_trajectories`."""
     grouped: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-    with np.load(path) as data:
+    with np.load(path, allow_pickle=False) as data:
         for key in data.files:
             scenario, policy, field = key.split("/")
             grouped.setdefault(scenario, {}).setdefault(policy, {})[field] = data[key]
@@ -231,9 +376,22 @@ def run_evaluation(policies: Mapping[str, Policy], config: EnvConfig, algorithms
                    winds: Sequence[str] = ("paper",), episodes: int = 10, seed: int | None = None,
                    sweep_speeds: Sequence[float] = (), sweep_episodes: int = 3,
                    targets: Sequence[str] = (), progress: bool = True) -> Path:
-    """Evaluate, summarise, sweep and record trajectories; write everything into `out`."""
-    from tqdm import tqdm
+    """Evaluate, summarise, sweep and record trajectories; write everything into `out`.
 
+    Policies are keyed by their labels; a policy with a ``source`` (a trained policy loaded from
+    a run) is recorded with it in evaluation.json, so a report can check which runs it covers.
+    """
+    check_labels(list(policies))
+    scenarios = check_distinct("scenarios", scenarios, SCENARIOS)
+    winds = check_distinct("winds", winds, list(WIND_PRESETS))
+    check_count("episodes", episodes)
+    if sweep_speeds:
+        check_distinct("sweep speeds", [float(s) for s in sweep_speeds])
+        check_count("sweep episodes", sweep_episodes)
+    if seed is not None:
+        check_count("seed", seed, minimum=0)
+    folder = EvaluationDir(out)
+    folder.check_new()
     seed = EVAL_SEED if seed is None else seed
     units = len(policies) * (1 + bool(sweep_speeds))
     with tqdm(total=units, desc="evaluate", unit="policy", disable=not progress) as bar:
@@ -253,22 +411,28 @@ def run_evaluation(policies: Mapping[str, Policy], config: EnvConfig, algorithms
     overall = summarize(episodes_frame[episodes_frame["scenario"].isin(EVAL_SCENARIOS)],
                         by=("policy", "wind"))
     sweep = pd.concat(sweeps, ignore_index=True) if sweeps else None
-    out = save_evaluation(out, episodes_frame, summary, sweep, {
-        "targets": list(targets) or list(policies), "algorithms": dict(algorithms), "scenarios": list(scenarios),
+    runs = {label: dict(policy.source) for label, policy in policies.items() if getattr(policy, "source", None)}
+    save_evaluation(folder.path, episodes_frame, summary, sweep, {
+        "targets": list(targets) or list(policies), "labels": list(policies), "runs": runs,
+        "algorithms": dict(algorithms), "scenarios": list(scenarios),
         "winds": list(winds), "episodes": episodes, "seed": seed, "sweep_speeds": list(sweep_speeds),
         "sweep_episodes": sweep_episodes, "env": config_to_dict(config)})
-    write_frame(overall, Path(out) / "summary_eval_scenarios.csv")
-    save_trajectories(Path(out) / "trajectories.npz", trajectories)
-    return Path(out)
+    write_frame(overall, folder.summary_eval_csv)
+    save_trajectories(folder.trajectories_file, trajectories)
+    return folder.path
 
 
 __all__ = [
     "DETAILED_METRICS",
     "EVAL_SEED",
     "SUMMARY_METRICS",
+    "EvaluationDir",
     "Trajectory",
     "bootstrap_interval",
     "check_compatible",
+    "check_count",
+    "check_distinct",
+    "check_labels",
     "evaluate",
     "load_trajectories",
     "markdown_summary",

@@ -3,12 +3,14 @@ one table of every policy and controller next to the paper's reported values.
 
 Figures are drawn with matplotlib's object API on Agg canvases (no display needed) and saved
 atomically; `build_report` writes them with a ``report.md`` that links them.
+`report_from_folders` refuses an evaluation that did not evaluate the runs it is given (it
+compares the runs' model checksums with those the evaluation recorded), so curves and table
+rows cannot come from different runs.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,30 +20,28 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from uav_marl.config import EnvConfig, atomic_write_text
+from uav_marl.config import ConfigError, EnvConfig, atomic_path, atomic_write_text, config_from_dict
 from uav_marl.core.wind import wind_profile
-from uav_marl.evaluation import SUMMARY_METRICS, Trajectory
+from uav_marl.evaluation import SUMMARY_METRICS, EvaluationDir, Trajectory
 from uav_marl.render import colour
+from uav_marl.tables import markdown_table
+from uav_marl.train.config import TrainConfig
+from uav_marl.train.rundir import RunDir
 
 PAPER_VALUES = {"td3": {"r_fair": 22.0, "reward": 0.65}, "ppo": {"r_fair": 16.0}}
 """The paper's reported evaluation values (Fig. 2 c, d): TD3 about 22 and 0.65, PPO about 16."""
 FIGURE_SIZE = (8.0, 6.0)
 DPI = 100
+RESILIENCE_REFERENCE = "hover_oracle"
+"""The policy the wind-resilience figure measures the others against."""
 
 
 def save_figure(figure: Figure, path: str | os.PathLike) -> Path:
     """Render `figure` to PNG at `path` atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(figure)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         figure.savefig(tmp, dpi=DPI)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 
@@ -140,17 +140,44 @@ def trajectory_figure(trajectories: Mapping[str, Trajectory], config: EnvConfig,
     return figure
 
 
-def sweep_figure(sweep: pd.DataFrame) -> Figure:
-    """R_fair against the mean wind speed, per policy (mean and range over episodes)."""
+def relative_sweep(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
+                   metric: str = "r_fair") -> pd.DataFrame:
+    """Each policy's `metric` minus the reference's on the same episode (same wind speed,
+    scenario and episode index: every policy meets the same episodes), one row per episode
+    with the columns policy, wind_speed, scenario, episode and ``<metric>_vs_reference``."""
+    keys = ["wind_speed", "scenario", "episode"]
+    base = sweep[sweep["policy"] == reference].set_index(keys)[metric]
+    if base.empty:
+        raise ConfigError(f"the sweep has no '{reference}' rows to compare against")
+    others = sweep[sweep["policy"] != reference]
+    joined = others.join(base.rename("reference"), on=keys, how="inner")
+    if len(joined) != len(others):
+        raise ConfigError(f"the sweep's episodes of some policies have no '{reference}' episode to pair with")
+    joined[f"{metric}_vs_reference"] = joined[metric] - joined["reference"]
+    return joined[["policy", *keys, f"{metric}_vs_reference"]].reset_index(drop=True)
+
+
+def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE) -> Figure:
+    """Wind resilience: each policy's R_fair minus `reference`'s on the same episodes, against
+    the mean wind speed (mean and range over episodes), so that differences between policies
+    stay visible next to one that collapses. Without the reference: absolute R_fair."""
     figure = Figure(figsize=FIGURE_SIZE)
     ax = figure.subplots()
-    for i, (name, group) in enumerate(sweep.groupby("policy", sort=False)):
-        stats = group.groupby("wind_speed")["r_fair"]
+    relative = reference in set(sweep["policy"])
+    frame = relative_sweep(sweep, reference) if relative else sweep
+    value = "r_fair_vs_reference" if relative else "r_fair"
+    for i, (name, group) in enumerate(frame.groupby("policy", sort=False)):
+        stats = group.groupby("wind_speed")[value]
         _band(ax, np.asarray(stats.mean().index, float), stats.mean().to_numpy(), stats.min().to_numpy(),
               stats.max().to_numpy(), label=name, c=colour(i))
+    if relative:
+        ax.axhline(0.0, color="black", lw=1.0, ls="--", label=f"{reference} (reference)")
+        ax.set_ylabel(f"R_fair minus {reference}'s, same episodes (eval-a, eval-b)")
+        ax.set_title(f"Wind resilience relative to {reference}")
+    else:
+        ax.set_ylabel("R_fair (eval-a, eval-b)")
+        ax.set_title("Wind resilience")
     ax.set_xlabel("mean wind speed |v0| (m/s), all components on")
-    ax.set_ylabel("R_fair (eval-a, eval-b)")
-    ax.set_title("Wind resilience")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     figure.tight_layout()
@@ -168,14 +195,13 @@ def comparison_table(summary: pd.DataFrame, algorithms: Mapping[str, str], metri
     """
     rows = summary if "wind" not in summary else summary[summary["wind"] == (wind or summary["wind"].iloc[0])]
     header = ["policy", *metrics, "paper (R_fair / reward)"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    cells = []
     for _, row in rows.iterrows():
         paper = PAPER_VALUES.get(algorithms.get(row["policy"], ""), {})
         paper_cell = " / ".join(f"~{paper[k]:g}" if k in paper else "-" for k in ("r_fair", "reward")) if paper else "-"
-        cells = [str(row["policy"])] + [f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]"
-                                        for m in metrics]
-        lines.append("| " + " | ".join([*cells, paper_cell]) + " |")
-    return "\n".join(lines)
+        cells.append({"policy": str(row["policy"]), header[-1]: paper_cell,
+                      **{m: f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]" for m in metrics}})
+    return markdown_table(cells, header, formatter=str)
 
 
 def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, Sequence[Mapping[str, pd.DataFrame]]],
@@ -199,7 +225,7 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
                 "## Evaluation (eval-a and eval-b, mean [95% bootstrap interval])", "", table, ""]
     captions = {"fig1_wind_profiles.png": "Fig. 1: wind input profiles",
                 "fig2_training.png": "Fig. 2: TD3 vs PPO during training and evaluation",
-                "wind_resilience.png": "R_fair against the mean wind speed"}
+                "wind_resilience.png": f"R_fair against the mean wind speed, relative to {RESILIENCE_REFERENCE}"}
     for name in figures:
         caption = captions.get(name, name.removesuffix(".png").replace("_", " "))
         sections += [f"## {caption}", "", f"![{name}]({name})", ""]
@@ -208,39 +234,61 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
     return report
 
 
-def _label(config: Any, modes: set[str]) -> str:
+def _label(config: TrainConfig, modes: set[str]) -> str:
     """'TD3' / 'PPO', with the mode when the report mixes centralized and shared runs."""
     label = config.run.algo.upper()
     return f"{label} ({config.run.mode})" if len(modes) > 1 else label
 
 
+def evaluated_label(run: RunDir, info: Mapping[str, Any], evaluation: EvaluationDir) -> str:
+    """The label under which `evaluation` evaluated `run`'s current model, or a one-line
+    ConfigError: the report must not put curves of one run next to table rows of another."""
+    _, digest = run.model_file()
+    recorded = info.get("runs")
+    if not isinstance(recorded, dict):
+        raise ConfigError(f"{evaluation.path} does not record which runs it evaluated (an older uav-marl wrote it); "
+                          "evaluate again")
+    for label, source in recorded.items():
+        if isinstance(source, dict) and source.get("model_sha256") == digest:
+            return label
+    raise ConfigError(f"{evaluation.path} did not evaluate the run {run.path} (its model {digest[:12]}... is not "
+                      "among the evaluated ones); evaluate it, or leave it out of --runs")
+
+
 def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.PathLike],
                         out: str | os.PathLike) -> Path:
-    """Build the report from an evaluation folder and run directories; returns report.md."""
-    import json
+    """Build the report from an evaluation folder and run directories; returns report.md.
 
-    from uav_marl.config import config_from_dict
-    from uav_marl.evaluation import load_trajectories
-    from uav_marl.train.config import load_train_config
-
-    evaluation = Path(evaluation)
-    info = json.loads((evaluation / "evaluation.json").read_text())
+    Raises:
+        ConfigError: (one line) the evaluation or a run is missing or unreadable, a run is
+            given twice, or the evaluation did not evaluate a given run's model.
+    """
+    folder = EvaluationDir(evaluation).check()
+    info = folder.info()
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: is a file; choose a folder for the report")
+    run_dirs = [RunDir(r).check_run() for r in runs]
+    resolved = [r.path.resolve() for r in run_dirs]
+    twice = sorted({str(r) for r in resolved if resolved.count(r) > 1})
+    if twice:
+        raise ConfigError(f"--runs: {', '.join(twice)} given more than once; list each run once")
+    labels = {run: evaluated_label(run, info, folder) for run in run_dirs}
     config = config_from_dict(info["env"])
-    summary = pd.read_csv(evaluation / "summary_eval_scenarios.csv")
-    sweep_path = evaluation / "sweep.csv"
-    sweep = pd.read_csv(sweep_path) if sweep_path.exists() else None
-    trajectories = load_trajectories(evaluation / "trajectories.npz")
-    run_configs = {Path(r): load_train_config(Path(r) / "config.yaml") for r in runs}
+    summary = folder.summary_eval_scenarios()
+    sweep = folder.sweep()
+    trajectories = folder.trajectories()
+    run_configs = {run: run.config() for run in run_dirs}
     modes = {c.run.mode for c in run_configs.values()}
     curves: dict[str, list[dict[str, pd.DataFrame]]] = {}
     notes = [f"Evaluation: {info['episodes']} episodes per policy and scenario ({', '.join(info['scenarios'])}), "
              f"wind {', '.join(info['winds'])}, evaluation seed {info['seed']}; intervals are 95% percentile "
              "bootstrap intervals of the mean over episodes. The table pools eval-a and eval-b."]
     for run, run_config in run_configs.items():
-        curves.setdefault(_label(run_config, modes), []).append(
-            {"train": pd.read_csv(run / "metrics" / "train.csv"), "eval": pd.read_csv(run / "metrics" / "eval.csv")})
+        curves.setdefault(_label(run_config, modes), []).append({"train": run.train_metrics(),
+                                                                 "eval": run.eval_metrics()})
         env = run_config.env
-        notes.append(f"Run `{run.name}`: {run_config.run.algo.upper()} {run_config.run.mode}, "
+        notes.append(f"Run `{labels[run]}` ({run.name}): {run_config.run.algo.upper()} {run_config.run.mode}, "
                      f"{run_config.run.episodes} episodes of {env.episode.max_steps} steps, "
                      f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}, "
                      f"action mapping '{env.uavs.action_mapping}', reward "

@@ -34,7 +34,7 @@ from uav_marl.config import ConfigError, atomic_write_text, write_mapping
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation, info_file
 from uav_marl.study.spec import StudySpec, load_spec, read_spec_file, spec_from_dict
 from uav_marl.train.config import train_config_from_dict, train_config_to_dict
-from uav_marl.train.rundir import RunDir
+from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
 
 try:
@@ -79,11 +79,13 @@ def train_trial(params: dict[str, Any]) -> None:
         return False
 
     if run.exists() and not (run.is_run() and (run.manifest().get("checkpoints") or run.finished())):
-        # Died before its first checkpoint: nothing to resume, and a fresh start is the same run.
-        shutil.rmtree(run.path)
-    if run.is_run():
-        Trainer.resume(run.path).train(resume=True, stop=hook)
-    else:
+        shutil.rmtree(run.path)  # died before its first checkpoint: a fresh start is the same run
+    if run.is_run() and not run.finished():
+        try:
+            Trainer.resume(run.path).train(resume=True, stop=hook)
+        except LegacyCheckpointError:
+            shutil.rmtree(run.path)  # pickled state is never loaded; from the same seed it is the same run
+    if not run.is_run():
         Trainer(config, run.path, command=f"uav-marl study (trial {params['arm']}/seed_{params['seed']})").train(
             stop=hook)
     final_evaluation(run.path, episodes=params.get("final_episodes", FINAL_EPISODES))

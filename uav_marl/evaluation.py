@@ -30,15 +30,17 @@ from uav_marl.config import (
     WIND_PRESETS,
     ConfigError,
     EnvConfig,
+    atomic_path,
     atomic_write_text,
     config_to_dict,
     is_integer,
     make_config,
     scenario_config,
 )
-from uav_marl.core import World
+from uav_marl.core import World, team_reward
 from uav_marl.core.episode import DETAILED_METRICS, EpisodeMetrics
 from uav_marl.policy import Policy
+from uav_marl.tables import markdown_table
 
 EVAL_SEED = 20_240_601
 """Seed of the evaluation episodes: fixed, so that every policy meets the same episodes."""
@@ -73,6 +75,9 @@ class Trajectory:
     """(T + 1,)"""
     reward: np.ndarray
     """(T,) team reward (mean over agents)"""
+    move: np.ndarray | None = None
+    """(T + 1, D, 2) the commanded moves (m) the World recorded, zero at t = 0; None in files saved
+    before it was kept"""
 
 
 def check_count(name: str, value: Any, minimum: int = 1) -> int:
@@ -141,7 +146,8 @@ def _trajectory(steps: list, actions: list, k: int, spread_index: int) -> Trajec
         wind=stack("wind"), drift=stack("drift"), actions=np.stack([a[k] for a in actions]),
         ue_sinr_db=stack("ue_sinr_db"), ue_rate_mbps=stack("ue_rate_mbps"),
         aoa_spread=np.stack([s.observation[k, :, spread_index] for s in steps]),
-        r_fair=stack("r_fair"), reward=np.stack([s.reward[k].mean() for s in steps[1:]]),
+        r_fair=stack("r_fair"), reward=np.stack([team_reward(s.reward[k]) for s in steps[1:]]),
+        move=stack("move"),
     )
 
 
@@ -212,13 +218,10 @@ def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
 def markdown_summary(summary: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS) -> str:
     """A markdown table 'mean [low, high]' per group and metric."""
     keys = [c for c in ("policy", "wind", "scenario", "wind_speed") if c in summary]
-    header = "| " + " | ".join([*keys, "episodes", *metrics]) + " |"
-    lines = [header, "|" + "---|" * (len(keys) + 1 + len(metrics))]
-    for _, row in summary.iterrows():
-        cells = [str(row[k]) for k in keys] + [str(int(row["episodes"]))]
-        cells += [f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]" for m in metrics]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows = [{**{k: str(row[k]) for k in keys}, "episodes": str(int(row["episodes"])),
+             **{m: f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]" for m in metrics}}
+            for _, row in summary.iterrows()]
+    return markdown_table(rows, [*keys, "episodes", *metrics], formatter=str)
 
 
 def write_frame(frame: pd.DataFrame, path: str | os.PathLike) -> None:
@@ -354,11 +357,9 @@ def save_trajectories(path: str | os.PathLike, trajectories: Mapping[str, Mappin
     """Save {scenario: {policy: Trajectory}} as one .npz (keys 'scenario/policy/field')."""
     arrays = {f"{scenario}/{policy}/{field.name}": getattr(t, field.name)
               for scenario, by_policy in trajectories.items() for policy, t in by_policy.items()
-              for field in dataclasses.fields(Trajectory)}
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+              for field in dataclasses.fields(Trajectory) if getattr(t, field.name) is not None}
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
 
 
 def load_trajectories(path: str | os.PathLike) -> dict[str, dict[str, Trajectory]]:

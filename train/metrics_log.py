@@ -9,9 +9,9 @@ written again, identically, by the resumed run).
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import shutil
-import sys
 from collections.abc import Iterable
 from typing import Any
 
@@ -19,6 +19,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 from uav_marl.core.episode import BASIC_METRICS, DETAILED_METRICS
 from uav_marl.train.rundir import CheckpointDir, RunDir, count_rows
+
+logger = logging.getLogger(__name__)
 
 TRAIN_COLUMNS = ("episode", "env_steps", "world", *BASIC_METRICS, "exploration_sigma", "wall_seconds")
 EVAL_COLUMNS = ("episode", "env_steps", "scenario", "eval_episode", *DETAILED_METRICS, "wall_seconds")
@@ -74,7 +76,7 @@ class MetricsLog:
             if checkpoint is not None:
                 note = restore_rows(run, kind, checkpoint)
                 if note is not None:
-                    print(f"uav-marl: {note}", file=sys.stderr)
+                    logger.warning(note)
                 self.counts[kind] = count_rows(path)
                 handle = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run
             else:

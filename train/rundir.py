@@ -29,9 +29,9 @@ import contextlib
 import datetime
 import hashlib
 import json
+import logging
 import os
 import socket
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +42,8 @@ import pandas as pd
 
 from uav_marl.config import ConfigError, atomic_write_text
 from uav_marl.train.config import TrainConfig, load_train_config, save_train_config
+
+logger = logging.getLogger(__name__)
 
 
 class RunDirError(ConfigError):
@@ -357,7 +359,7 @@ class RunDir:
                 continue
             if report:
                 for problem in problems:
-                    print(f"uav-marl: skipped {problem}", file=sys.stderr)
+                    logger.warning(f"skipped {problem}")
             return entry
         raise CheckpointError(f"{self.path}: no valid checkpoint to resume from"
                               + (": " + "; ".join(problems) if problems else " (none was written)"))

@@ -14,6 +14,7 @@ where `RESUMABLE_FIELDS` allows, and the metrics files are put back to the check
 from __future__ import annotations
 
 import datetime
+import logging
 import math
 import os
 import platform
@@ -53,6 +54,8 @@ from uav_marl.train.envs import make_vec_env
 from uav_marl.train.metrics_log import MetricsLog
 from uav_marl.train.policy import TrainedPolicy
 from uav_marl.train.rundir import RunDir, RunDirError, sha256
+
+logger = logging.getLogger(__name__)
 
 StopRule = Callable[[dict[str, Any], list[dict[str, Any]]], bool]
 
@@ -139,8 +142,7 @@ class Trainer:
     def _start_fresh(self) -> None:
         self.run.check_new()
         if self.run.exists():
-            print(f"uav-marl: {self.run_dir} holds a run that never reached its first checkpoint; starting it over",
-                  file=sys.stderr)
+            logger.warning(f"{self.run_dir} holds a run that never reached its first checkpoint; starting it over")
         self.run.write_config(self.config)
         self.manifest = {
             "versions": package_versions(), "seed": self.config.run.seed, "algo": self.config.run.algo,
@@ -189,8 +191,8 @@ class Trainer:
         finished = bool(self.manifest.get("finished"))
         extended = wanted.run.episodes != on_disk.run.episodes
         if finished and wanted.run.episodes <= done:
-            print(f"uav-marl: {self.run_dir} has already finished; nothing to resume (give --run.episodes N "
-                  f"above {done} to extend it)", file=sys.stderr)
+            logger.info(f"{self.run_dir} has already finished; nothing to resume (give --run.episodes N "
+                  f"above {done} to extend it)")
             return None
         if wanted != on_disk:
             self.manifest["config_sha256"] = config_digest(wanted)
@@ -200,8 +202,7 @@ class Trainer:
             run.write_manifest(self.manifest)  # first the digest, then the file: a crash between leaves either
             run.write_config(wanted)
             if extended:
-                print(f"uav-marl: {self.run_dir}: run.episodes {on_disk.run.episodes} -> {wanted.run.episodes}",
-                      file=sys.stderr)
+                logger.info(f"{self.run_dir}: run.episodes {on_disk.run.episodes} -> {wanted.run.episodes}")
         if extended:
             state["trainer"].pop("total_chunks", None)  # a stop rule's end no longer stands
         self.config = wanted
@@ -232,7 +233,7 @@ class Trainer:
             if prepared is None:
                 return self.run_dir
             entry, checkpoint_state = prepared
-            print(f"uav-marl: resuming {self.run_dir} from checkpoint {entry['name']}", file=sys.stderr)
+            logger.info(f"resuming {self.run_dir} from checkpoint {entry['name']}")
         cfg, run = self.config, self.config.run
         torch.set_num_threads(run.torch_threads)
         venv = make_vec_env(cfg)
@@ -293,8 +294,8 @@ class Trainer:
             bar.close()
             log.close()
         if self.interrupted:
-            print(f"uav-marl: interrupted after {state['episodes']} episodes; checkpoint saved. "
-                  f"Continue with: uav-marl train --resume {self.run_dir}", file=sys.stderr)
+            logger.warning(f"interrupted after {state['episodes']} episodes; checkpoint saved. "
+                  f"Continue with: uav-marl train --resume {self.run_dir}")
             return self.run_dir
         final, partial = self.run.final_model, self.run.final_model_partial
         model.save(partial)

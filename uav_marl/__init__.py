@@ -11,6 +11,7 @@ Faces over one numpy core (`uav_marl.core.World`):
 import gymnasium
 import pettingzoo
 
+import uav_marl.messages  # noqa: F401 - the `uav_marl` logger's stderr handler
 from uav_marl.config import ConfigError, EnvConfig, load_config, make_config, save_config
 from uav_marl.core import World
 from uav_marl.env import UAVParallelEnv, env, parallel_env

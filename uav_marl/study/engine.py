@@ -45,7 +45,6 @@ except ImportError:  # the study extra is optional; `require_study_extra` says h
 
 INSTALL_HINT = "the study engine needs Ray Tune and rliable: pip install 'uav-marl[study]'"
 EXPERIMENT = "tune"
-log = logging.getLogger(__name__)
 
 
 def require_study_extra() -> None:

@@ -170,6 +170,9 @@ class BenchCommand:
     """Instead, measure time-to-target of TD3 (centralized, shared) and PPO: long (up to ~40 min)."""
     limit_minutes: float = 20.0
     """Time limit of each time-to-target run."""
+    study_overhead: bool = False
+    """Instead, measure the study engine's overhead per trial against `uav-marl train` (~10 min; needs the
+    study extra)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:
@@ -183,6 +186,13 @@ def _bench(argv: Sequence[str]) -> int:
     _check_out_file(command.out, (".md",))
     if command.time_to_target:
         print(run_time_to_target(command.out, limit_minutes=command.limit_minutes))
+    elif command.study_overhead:
+        from uav_marl.study.engine import require_study_extra
+
+        require_study_extra()
+        from uav_marl.bench.study_overhead import run_study_overhead
+
+        print(run_study_overhead(command.out))
     else:
         print(run_suite(command.out, quick=command.quick))
     return 0

@@ -38,7 +38,7 @@ def _timed(command: list[str]) -> float:
     return time.perf_counter() - started
 
 
-def engine_overhead(episodes: int = 160, eval_every: int = 16, seeds: int = 2, preset: str = "quick") -> dict[str, Any]:
+def engine_overhead(episodes: int = 80, eval_every: int = 16, seeds: int = 2, preset: str = "quick") -> dict[str, Any]:
     """Seconds per trial that the engine adds to `seeds` shortened TD3 trials of `preset`."""
     run = {"episodes": episodes, "eval_every_episodes": eval_every, "checkpoint_every_episodes": 4 * eval_every,
            "progress": False}

@@ -582,7 +582,8 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
     lines = [
         f"# Study `{spec.name}`", "",
         missing + f"{len(data.scores) // len(EVAL_SCENARIOS)} finished trials: arms {', '.join(data.arms)} x seeds "
-        f"{', '.join(map(str, spec.seeds))} on the `{spec.train_preset}` training preset (every arm's resolved "
+        f"{', '.join(map(str, sorted(data.scores['seed'].unique())))} (the spec's seeds: "
+        f"{', '.join(map(str, spec.seeds))}) on the `{spec.train_preset}` training preset (every arm's resolved "
         f"config is its trials' `config.yaml`). Machine: {machine_line()}; study wall-clock "
         f"{study_wall_clock(data):.0f} min, trials {os.cpu_count()} at a time, one CPU and one torch thread each.",
         "",
@@ -623,7 +624,7 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         "## The `paper` study (not run here)", "",
         "`uav-marl study run paper` trains the same arms at the paper's budget (46,000 episodes of one world, "
         "TD3 at one update per transition). Estimated cost per trial on this machine, from the rates measured "
-        "in this study:", "", frame_table(cost), "",
+        "in this study (two trials at a time and whatever else ran beside them: alone, a trial runs faster):", "", frame_table(cost), "",
         "Launch it on a cluster: start Ray on every node (`ray start --head` on one, `ray start --address "
         "HEAD:6379` on the others), then on the head `uav-marl study run paper --out /shared/studies/paper "
         "--address HEAD:6379 --storage /shared/ray-results` (or an `s3://` / `gs://` URI); `--out` must be a "

@@ -114,8 +114,11 @@ def test_cli_refuses_bad_input_clearly(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_demo_runs_end_to_end_and_reproduces(tmp_path):
-    first = run_demo(tmp_path / "one", preset="smoke", seed=3, episodes=1)
+def test_demo_runs_end_to_end_and_reproduces(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    first = run_demo("one", preset="smoke", seed=3, episodes=1)  # a relative folder, as `make demo` gives
+    assert "(../study/report/report.md)" in first.read_text()
+    first = first.resolve()
     assert first.name == "report.md" and first.is_file()
     run_demo(tmp_path / "two", preset="smoke", seed=3, episodes=1)
     for name in ("episodes.csv", "sweep.csv"):

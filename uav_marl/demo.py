@@ -45,8 +45,8 @@ def run_demo(out: str | os.PathLike = "demo-output", preset: str = "quick", seed
                                 sweep_speeds=(0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0), sweep_episodes=2)
     study_report = write_study_report(study, episodes=episodes)
     report = report_from_folders(evaluation, [run.path for run in runs.values()], out / "report")
-    link = study_report.relative_to(out)
+    link = Path(os.path.relpath(study_report, report.parent)).as_posix()
     atomic_write_text(report, report.read_text() + (
-        f"\nThe same runs as a one-seed study: [{link}](../{link}), in the format of `uav-marl study report` "
+        f"\nThe same runs as a one-seed study: [{link}]({link}), in the format of `uav-marl study report` "
         "(with one seed its intervals are degenerate; `uav-marl study run comparison` gives the answer).\n"))
     return report

@@ -624,7 +624,8 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         "## The `paper` study (not run here)", "",
         "`uav-marl study run paper` trains the same arms at the paper's budget (46,000 episodes of one world, "
         "TD3 at one update per transition). Estimated cost per trial on this machine, from the rates measured "
-        "in this study (two trials at a time and whatever else ran beside them: alone, a trial runs faster):", "", frame_table(cost), "",
+        "in this study (two trials at a time and whatever else ran beside them: alone, a trial runs faster):",
+        "", frame_table(cost), "",
         "Launch it on a cluster: start Ray on every node (`ray start --head` on one, `ray start --address "
         "HEAD:6379` on the others), then on the head `uav-marl study run paper --out /shared/studies/paper "
         "--address HEAD:6379 --storage /shared/ray-results` (or an `s3://` / `gs://` URI); `--out` must be a "

@@ -31,6 +31,7 @@ def _reproducible(func: Callable) -> Callable:
     rliable's stratified bootstrap draws its indices from numpy's global generator whatever
     random_state it is given, so the global state is seeded for the call (and restored after);
     and rliable hands arch a `random_state`, which arch 7 deprecates with a FutureWarning.
+    Degenerate resamples (one seed) warn about nan; the report's verdicts need 3 seeds anyway.
     """
 
     @functools.wraps(func)
@@ -40,6 +41,9 @@ def _reproducible(func: Callable) -> Callable:
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+                # one seed, or equal scores, give degenerate resamples (nan spreads); MIN_SEEDS guards verdicts
+                warnings.filterwarnings("ignore", "invalid value encountered", RuntimeWarning)
+                warnings.filterwarnings("ignore", "Degrees of freedom <= 0", RuntimeWarning)
                 return func(*args, **kwargs)
         finally:
             np.random.set_state(saved)

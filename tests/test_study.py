@@ -344,3 +344,18 @@ def test_engine_overhead_benchmark_measures_both_paths(tmp_path):
     out = tmp_path / "BENCHMARKS.md"
     body = run_study_overhead(out, episodes=4, eval_every=2, seeds=1, preset="smoke")
     assert "overhead s per trial" in body and "bench:study-overhead:start" in out.read_text()
+
+
+def test_a_second_driver_of_one_study_is_refused(tmp_path, capsys):
+    from filelock import FileLock
+
+    from uav_marl.cli import main
+
+    study = tmp_path / "study"
+    study.mkdir()
+    write_spec(study / "study.yaml", tiny_spec())
+    (study / "engine.json").write_text(json.dumps({"storage": str(study), "experiment": "tune", "address": None}))
+    with FileLock(study / "study.lock"):
+        assert main(["study", "resume", str(study)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "in use by another `uav-marl study` driver" in err and len(err.splitlines()) == 1

@@ -28,6 +28,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from filelock import FileLock, Timeout
 from tqdm import tqdm
 
 from uav_marl.config import ConfigError, atomic_write_text, write_mapping
@@ -174,6 +175,18 @@ def _trainable() -> Any:
     return tune.with_resources(study_trial, {"cpu": 1})  # one CPU (and one torch thread) per trial
 
 
+def study_lock(study_dir: Path) -> FileLock:
+    """Hold the study directory for this driver: a second `study run` or `study resume` of the
+    same study is refused at once (its trials would meet this one's in their run directories)."""
+    lock = FileLock(study_dir / "study.lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise ConfigError(f"{study_dir} is in use by another `uav-marl study` driver; wait for it to end "
+                          "or stop it, then resume") from None
+    return lock
+
+
 def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool, connected: bool) -> Path:
     trials = spec.trials()
     try:
@@ -222,6 +235,15 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
     if study_dir.exists() and any(study_dir.iterdir()):
         raise FileExistsError(f"{study_dir} is not empty and holds no study; choose another --out")
     study_dir.mkdir(parents=True, exist_ok=True)
+    lock = study_lock(study_dir)
+    try:
+        return _start(spec, study_dir, storage, address, max_concurrent, progress)
+    finally:
+        lock.release()
+
+
+def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str | None,
+           max_concurrent: int | None, progress: bool) -> Path:
     write_mapping(spec.to_dict(), study_dir / "study.yaml")
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
@@ -240,6 +262,14 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
     study_dir = Path(study_dir).resolve()
     if not (study_dir / "engine.json").is_file():
         raise ConfigError(f"{study_dir}: not a study directory (no engine.json); start one with `uav-marl study run`")
+    lock = study_lock(study_dir)
+    try:
+        return _resume(study_dir, max_concurrent, progress, address)
+    finally:
+        lock.release()
+
+
+def _resume(study_dir: Path, max_concurrent: int | None, progress: bool, address: str | None) -> Path:
     engine = json.loads((study_dir / "engine.json").read_text())
     spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
     concurrency = max_concurrent or os.cpu_count() or 1

@@ -208,10 +208,11 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 hyperparameters except what the budget forces (network size, buffer, worlds, update ratio)."""
 
 
-def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+def merge_nested(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """Nested mappings merged, `extra` winning (both left unchanged)."""
     out = dict(base)
     for key, value in extra.items():
-        out[key] = _merge(out.get(key, {}), value) if isinstance(value, Mapping) else value
+        out[key] = merge_nested(out.get(key, {}), value) if isinstance(value, Mapping) else value
     return out
 
 
@@ -320,7 +321,7 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
     preset_env: Mapping[str, Any] = {}
     if preset is None or (isinstance(preset, str) and preset in TRAIN_PRESETS):
         preset_env = TRAIN_PRESETS[preset or "paper"].get("env", {})
-        data = _merge(train_config_to_dict(TrainConfig()), TRAIN_PRESETS[preset or "paper"])
+        data = merge_nested(train_config_to_dict(TrainConfig()), TRAIN_PRESETS[preset or "paper"])
     elif isinstance(preset, Mapping):
         data = train_config_to_dict(train_config_from_dict(preset))
     elif isinstance(preset, (str, os.PathLike)) and Path(preset).suffix in CONFIG_SUFFIXES:
@@ -337,7 +338,7 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
             if isinstance(data[section], dict):
                 data[section][name] = value
         elif isinstance(value, Mapping) and isinstance(data.get(section), dict):
-            data[section] = _merge(data[section], value)
+            data[section] = merge_nested(data[section], value)
         else:
             data[section] = value  # refused below, by name, unless it is a section mapping
     base_env = config_from_dict(data["env"]) if env is None else resolve_env_config(env, **preset_env)

@@ -23,10 +23,11 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
+from uav_marl.bench.time_to_target import hover_reference
 from uav_marl.bench.timing import cpu_model
 from uav_marl.config import EVAL_SCENARIOS, ConfigError, EnvConfig, atomic_write_text, config_to_dict
 from uav_marl.controllers import CONTROLLERS, make_controller
-from uav_marl.evaluation import EVAL_SEED, evaluate, run_episodes, wind_sweep, write_frame
+from uav_marl.evaluation import EVAL_SEED, evaluate, wind_sweep, write_frame
 from uav_marl.render import colour
 from uav_marl.report import save_figure
 from uav_marl.study import stats
@@ -136,9 +137,8 @@ def reference_scores(config: EnvConfig, episodes: int) -> tuple[pd.DataFrame, pd
 def hover_targets(config: EnvConfig, episodes: int) -> np.ndarray:
     """Time-to-target's R_fair targets (eval-a, eval-b): a share of hover_oracle's on the
     trainer's evaluation episodes."""
-    oracle = make_controller("hover_oracle", config)
-    return np.array([TARGET_FRACTION * np.mean([r["r_fair"] for r in run_episodes(oracle, config, s, episodes)[0]])
-                     for s in EVAL_SCENARIOS])
+    reference = hover_reference(config, episodes)
+    return np.array([TARGET_FRACTION * reference[s] for s in EVAL_SCENARIOS])
 
 
 # --- the numbers --------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ from uav_marl.config import ConfigError, did_you_mean
 from uav_marl.train.config import (
     TrainConfig,
     make_train_config,
+    merge_nested,
     train_config_from_dict,
     train_config_to_dict,
 )
@@ -69,14 +70,6 @@ the paper's wind, 5 seeds. ``paper``: the same arms at the paper's 46k-episode b
 per trial on a CPU: launch it on a cluster). ``smoke``: seconds, for tests."""
 
 
-def merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    """Nested mappings merged, `extra` winning (both left unchanged)."""
-    out = dict(base)
-    for key, value in extra.items():
-        out[key] = merge(out.get(key, {}), value) if isinstance(value, Mapping) else value
-    return out
-
-
 @dataclass(frozen=True)
 class Trial:
     """One training run of a study: an arm at a seed."""
@@ -108,8 +101,8 @@ class StudySpec:
     def arm_config(self, arm: str, seed: int) -> TrainConfig:
         """The resolved TrainConfig of `arm` at `seed` (progress bars off: the study has one)."""
         base = train_config_to_dict(make_train_config(self.train_preset))
-        data = merge(merge(base, self.overrides), self.arms[arm])
-        data = merge(data, {"run": {"seed": seed, "progress": False}})
+        data = merge_nested(merge_nested(base, self.overrides), self.arms[arm])
+        data = merge_nested(data, {"run": {"seed": seed, "progress": False}})
         try:
             return train_config_from_dict(data)
         except ConfigError as err:

@@ -204,6 +204,20 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     # The cached final evaluation is reused for the same K.
     info = json.loads((RunDir(trial.run_dir(study)).final_eval_dir / "info.json").read_text())
     assert info["episodes"] == 2
+    # A second study reuses the first one's trials with the same config and trains only the new arm.
+    grown = write_spec(tmp_path / "grown.yaml", tiny_spec(
+        name="grown", arms={"td3": {"run": {"algo": "td3"}}, "td3_bf16": {"td3": {"precision": "bf16"}}},
+        compare=[["td3_bf16", "td3"]]))
+    second = tmp_path / "second"
+    run_cli("study", "run", str(grown), "--out", str(second), "--max-concurrent", "2", "--reuse", str(study))
+    reused = json.loads((second / "engine.json").read_text())["reused"]
+    assert reused == {f"td3/seed_{k}": str((study / "trials" / "td3" / f"seed_{k}").resolve()) for k in (0, 1)}
+    for k in (0, 1):
+        copy, origin = RunDir(second / "trials" / "td3" / f"seed_{k}"), RunDir(study / "trials" / "td3" / f"seed_{k}")
+        assert copy.manifest() == origin.manifest() and copy.train_csv.read_bytes() == origin.train_csv.read_bytes()
+        assert RunDir(second / "trials" / "td3_bf16" / f"seed_{k}").finished()
+    run_cli("study", "report", str(second), "--episodes", "2")
+    assert "td3_bf16" in (second / "report" / "report.md").read_text()
 
 
 def _free_port() -> int:
@@ -307,7 +321,12 @@ def _stop_ray_head(temp_dir: Path, port: int) -> None:
 def test_train_config_round_trip_of_every_comparison_arm():
     for trial in load_spec("comparison").trials()[:4]:
         assert spec_from_dict({"arms": {"a": train_config_to_dict(trial.config)}}).trials()[0].config == trial.config
-    assert set(STUDY_PRESETS) == {"comparison", "paper", "smoke"}
+    assert set(STUDY_PRESETS) == {"comparison", "paper", "td3_update", "smoke"}
+    # td3_update's fp32 arm is comparison's td3_centralized, so `--reuse` finds its trials.
+    precision = {t.arm: t.config for t in load_spec("td3_update").trials() if t.seed == 0}
+    comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}
+    assert precision["td3_centralized"] == comparison["td3_centralized"]
+    assert precision["td3_centralized_bf16"].td3.precision == "bf16"
 
 
 @pytest.mark.parametrize(("args", "message"), [

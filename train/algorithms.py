@@ -8,6 +8,9 @@ SB3's TD3 lacks two things the paper has:
 - decaying exploration noise: `PaperTD3` sets the std of `ScheduledNormalNoise` from an
   `ExplorationSchedule` after every environment step.
 
+`PaperTD3` also has a faster gradient update, ``td3.precision = "bf16"`` (`BF16Update`, the
+same losses with bfloat16 hidden layers), and ``td3.fused_optimizer`` hands Adam ``fused=True``.
+
 The algorithms live in `ALGORITHMS` by the name of ``run.algo``: each `Algorithm` says how to
 build the model for a run, which SB3 class loads it, and how many vector steps one training
 cycle takes. A new algorithm (e.g. SAC) is one entry here plus its name in ``RunConfig.algo``
@@ -32,6 +35,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import Registry
 from uav_marl.train.config import TD3Config, TrainConfig
+from uav_marl.train.fast_update import BF16Update
 
 
 class ClippedAdam(torch.optim.Adam):
@@ -96,12 +100,64 @@ class ScheduledNormalNoise(ActionNoise):
 
 
 class PaperTD3(TD3):
-    """SB3's TD3 with the paper's decaying exploration noise (clipping comes from ClippedAdam)."""
+    """SB3's TD3 with the paper's decaying exploration noise (clipping comes from ClippedAdam).
 
-    def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, **kwargs: Any) -> None:
+    Args:
+        exploration: the noise schedule (None: the action noise keeps its std).
+        precision: 'fp32' trains with SB3's update; 'bf16' with `BF16Update`.
+    """
+
+    def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, precision: str = "fp32",
+                 **kwargs: Any) -> None:
         self.exploration = exploration
+        self.precision = precision
+        self._bf16_update: BF16Update | None = None
         super().__init__(*args, **kwargs)
         self._apply_exploration()
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_bf16_update"]
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3 update, or with ``precision = 'bf16'`` the same update through `BF16Update`
+        (replay sampling, smoothing noise and Polyak averaging drawn and done as SB3 does them)."""
+        if self.precision == "fp32":
+            super().train(gradient_steps, batch_size)
+            return
+        if self._bf16_update is None or self._bf16_update.policy is not self.policy:
+            self._bf16_update = BF16Update(self.policy)
+        update, actor, critic = self._bf16_update, self.actor, self.critic
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([actor.optimizer, critic.optimizer])
+        critic_losses, actor_losses = [], []
+        critic_params, critic_targets = list(critic.parameters()), list(self.critic_target.parameters())
+        actor_params, actor_targets = list(actor.parameters()), list(self.actor_target.parameters())
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            smoothing = data.actions.clone().normal_(0, self.target_policy_noise)
+            smoothing = smoothing.clamp(-self.target_noise_clip, self.target_noise_clip)
+            critic_loss = update.critic_loss(data.observations, data.actions, data.next_observations, data.rewards,
+                                             (1 - data.dones) * discounts, smoothing)
+            critic.optimizer.zero_grad()
+            critic_loss.backward()
+            critic.optimizer.step()
+            critic_losses.append(critic_loss.detach())
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = update.actor_loss(data.observations)
+                actor.optimizer.zero_grad()
+                actor_loss.backward()
+                actor.optimizer.step()
+                actor_losses.append(actor_loss.detach())
+                with torch.no_grad():  # SB3's polyak_update, as two foreach ops per network
+                    for params, targets in ((critic_params, critic_targets), (actor_params, actor_targets)):
+                        torch._foreach_mul_(targets, 1 - self.tau)
+                        torch._foreach_add_(targets, params, alpha=self.tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", torch.stack(actor_losses).mean().item())
+        self.logger.record("train/critic_loss", torch.stack(critic_losses).mean().item())
 
     @property
     def exploration_sigma(self) -> float:
@@ -177,9 +233,10 @@ def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
         policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
         target_noise_clip=td3.target_noise_clip,
         policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
-                       "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm}},
-        exploration=ExplorationSchedule.from_config(td3, config.total_steps), seed=run.seed, device="cpu",
-        verbose=0,
+                       "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm,
+                                            **({"fused": True} if td3.fused_optimizer else {})}},
+        exploration=ExplorationSchedule.from_config(td3, config.total_steps), precision=td3.precision,
+        seed=run.seed, device="cpu", verbose=0,
     )
 
 

@@ -173,6 +173,8 @@ class BenchCommand:
     study_overhead: bool = False
     """Instead, measure the study engine's overhead per trial against `uav-marl train` (~10 min; needs the
     study extra)."""
+    td3_update: bool = False
+    """Instead, measure TD3 gradient updates/s of plain SB3 against our fp32 and bf16 update paths (~3 min)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:
@@ -186,6 +188,10 @@ def _bench(argv: Sequence[str]) -> int:
     _check_out_file(command.out, (".md",))
     if command.time_to_target:
         print(run_time_to_target(command.out, limit_minutes=command.limit_minutes))
+    elif command.td3_update:
+        from uav_marl.bench.td3_update import run_td3_update
+
+        print(run_td3_update(command.out))
     elif command.study_overhead:
         from uav_marl.study.engine import require_study_extra
 
@@ -460,6 +466,9 @@ class StudyRunCommand:
     """Tune storage every node sees (shared path or bucket URI); required with --address."""
     max_concurrent: int | None = None
     """Trials at once (default: the CPU count)."""
+    reuse: Path | None = None
+    """Another study directory: its finished trials with the same config as a trial here are copied, not
+    retrained (e.g. a new arm beside an existing study's baseline)."""
 
 
 @dataclass
@@ -499,7 +508,8 @@ def _study(argv: Sequence[str]) -> int:
     name, rest = argv[0], argv[1:]
     command = tyro.cli(STUDY_COMMANDS[name], args=rest, prog=f"uav-marl study {name}")
     if isinstance(command, StudyRunCommand):
-        print(run_study(command.spec, command.out, command.address, command.storage, command.max_concurrent))
+        print(run_study(command.spec, command.out, command.address, command.storage, command.max_concurrent,
+                        reuse=command.reuse))
     elif isinstance(command, StudyResumeCommand):
         print(resume_study(command.dir, command.max_concurrent))
     else:

@@ -34,7 +34,7 @@ from tqdm import tqdm
 from uav_marl.config import ConfigError, atomic_write_text, write_mapping
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation, info_file
 from uav_marl.study.spec import StudySpec, load_spec, read_spec_file, spec_from_dict
-from uav_marl.train.config import train_config_from_dict, train_config_to_dict
+from uav_marl.train.config import config_digest, train_config_from_dict, train_config_to_dict
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
 
@@ -43,6 +43,8 @@ try:
     from ray import tune
 except ImportError:  # the study extra is optional; `require_study_extra` says how to install it
     ray = tune = None
+
+logger = logging.getLogger(__name__)
 
 INSTALL_HINT = "the study engine needs Ray Tune and rliable: pip install 'uav-marl[study]'"
 EXPERIMENT = "tune"
@@ -95,11 +97,13 @@ def train_trial(params: dict[str, Any]) -> None:
 class StudyProgress:
     """One progress bar for the whole study, fed by polling the trials' run directories (so it
     works the same for a fresh and a restored experiment): episodes over all trials, trials
-    done and running."""
+    done and running. The rate and ETA count only the episodes trained since the bar started,
+    so a resumed study's earlier trials do not inflate them."""
 
     def __init__(self, run_dirs: list[Path], episodes: list[int], interval: float = 2.0) -> None:
         self.runs, self.episodes, self.interval = [RunDir(p) for p in run_dirs], episodes, interval
-        self.bar = tqdm(total=sum(episodes), unit="episode", desc="study", dynamic_ncols=True)
+        self.bar = tqdm(total=sum(episodes), initial=self._count()[2], unit="episode", desc="study",
+                        dynamic_ncols=True)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
 
@@ -118,7 +122,8 @@ class StudyProgress:
         while not self._stop.wait(self.interval):
             self.refresh()
 
-    def refresh(self) -> None:
+    def _count(self) -> tuple[int, int, int]:
+        """(trials done, trials running, episodes trained over all trials)."""
         done = running = episodes = 0
         for run, total in zip(self.runs, self.episodes, strict=True):
             if info_file(run).exists():
@@ -126,6 +131,10 @@ class StudyProgress:
             elif run.exists():
                 running += 1
                 episodes += min(total, run.train_rows())
+        return done, running, episodes
+
+    def refresh(self) -> None:
+        done, running, episodes = self._count()
         self.bar.n = episodes
         self.bar.set_postfix_str(f"trials done {done}/{len(self.runs)}, running {running}", refresh=False)
         self.bar.refresh()
@@ -205,7 +214,8 @@ def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool, conn
 
 
 def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None = None, address: str | None = None,
-              storage: str | None = None, max_concurrent: int | None = None, progress: bool = True) -> Path:
+              storage: str | None = None, max_concurrent: int | None = None, progress: bool = True,
+              reuse: str | os.PathLike | None = None) -> Path:
     """Run every trial of `spec` into `out` (default ``studies/<name>``); returns the study directory.
 
     Args:
@@ -217,9 +227,16 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
             needs storage that every node sees. The study directory must then be shared too.
         max_concurrent: trials at once (default: the CPU count here, or the cluster's CPUs).
         progress: show the study's progress bar.
+        reuse: another study directory: each of its finished, evaluated trials whose config equals
+            one of this study's trials is copied instead of trained again (the Trainer is
+            deterministic, so the copy is what training would give; wall-clock aside). Only when
+            the study starts; engine.json lists the copies.
     """
     require_study_extra()
     spec = spec if isinstance(spec, StudySpec) else load_spec(spec)
+    source = Path(reuse).resolve() if reuse is not None else None
+    if source is not None and not (source / "study.yaml").is_file():
+        raise ConfigError(f"--reuse {reuse}: not a study directory (no study.yaml)")
     study_dir = Path(out or Path("studies") / spec.name).resolve()
     if address and not storage:
         raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
@@ -229,7 +246,12 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         if stored.to_dict() != spec.to_dict():
             raise FileExistsError(f"{study_dir} holds another study ('{stored.name}'); choose another --out, or "
                                   f"continue that one with `uav-marl study resume {study_dir}`")
+        if source is not None:
+            raise ConfigError(f"--reuse applies when a study starts; {study_dir} has started (resume it "
+                              "without --reuse)")
         return resume_study(study_dir, max_concurrent=max_concurrent, progress=progress, address=address)
+    if source == study_dir:
+        raise ConfigError("--reuse: give another study's directory than --out")
     if (study_dir / "study.yaml").exists():
         raise FileExistsError(f"{study_dir} holds a study that never started; remove it or choose another --out")
     if study_dir.exists() and any(study_dir.iterdir()):
@@ -237,19 +259,42 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
     study_dir.mkdir(parents=True, exist_ok=True)
     lock = study_lock(study_dir)
     try:
-        return _start(spec, study_dir, storage, address, max_concurrent, progress)
+        return _start(spec, study_dir, storage, address, max_concurrent, progress, source)
     finally:
         lock.release()
 
 
+def reuse_trials(spec: StudySpec, study_dir: Path, source: Path) -> dict[str, str]:
+    """Copy `source`'s finished, evaluated trials into the trials of `spec` with the same config.
+
+    Returns {"<arm>/seed_<k>": source run directory} of the copies.
+    """
+    finished = {}
+    for run_dir in sorted((source / "trials").glob("*/seed_*")):
+        run = RunDir(run_dir)
+        if run.is_run() and run.finished() and info_file(run).exists():
+            finished.setdefault(config_digest(run.config()), run_dir)
+    copies = {}
+    for trial in spec.trials():
+        origin = finished.get(config_digest(trial.config))
+        if origin is not None:
+            shutil.copytree(origin, trial.run_dir(study_dir))
+            copies[f"{trial.arm}/seed_{trial.seed}"] = str(origin)
+    return copies
+
+
 def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str | None,
-           max_concurrent: int | None, progress: bool) -> Path:
+           max_concurrent: int | None, progress: bool, reuse: Path | None = None) -> Path:
     write_mapping(spec.to_dict(), study_dir / "study.yaml")
+    reused = reuse_trials(spec, study_dir, reuse) if reuse is not None else {}
+    if reuse is not None:
+        logger.info(f"reused {len(reused)} of {len(spec.trials())} trials from {reuse}")
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency)
     atomic_write_text(study_dir / "engine.json", json.dumps(
-        {"storage": storage_path, "experiment": EXPERIMENT, "address": address}, indent=2) + "\n")
+        {"storage": storage_path, "experiment": EXPERIMENT, "address": address, "reused": reused},
+        indent=2) + "\n")
     tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
                        **_tuner_args(storage_path, EXPERIMENT, concurrency))
     return _run(spec, study_dir, tuner, progress, connected)

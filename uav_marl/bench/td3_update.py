@@ -1,0 +1,79 @@
+"""TD3 gradient updates/s: plain SB3 TD3 (fp32) against our TD3's update paths (issue 15).
+
+Every model has the paper's networks (3 x 256, actor and twin critics), batch 256 and one
+intra-op thread, and trains on a replay buffer that it filled itself from the centralized env
+(same seed, so the same transitions). Each repeat times every model's ``train(gradient_steps=N)``
+in turn, in the same process, so load on the machine falls on all of them alike; the table has
+the medians and each rate over plain SB3's.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from typing import Any
+
+import torch
+from stable_baselines3 import TD3
+
+from uav_marl.bench.timing import machine_description
+from uav_marl.bench.writer import write_benchmarks
+from uav_marl.tables import markdown_table
+from uav_marl.train.algorithms import build_model
+from uav_marl.train.config import make_train_config
+from uav_marl.train.envs import make_vec_env
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "ours, fp32 (SB3's update + clipping)": {},
+    "ours, fp32 + fused Adam": {"td3__fused_optimizer": True},
+    "ours, bf16": {"td3__precision": "bf16"},
+    "ours, bf16 + fused Adam": {"td3__precision": "bf16", "td3__fused_optimizer": True},
+}
+"""Our update paths by label: training-config overrides."""
+
+WARMUP = 4096
+
+
+def _filled(model: Any) -> Any:
+    model.learn(WARMUP, progress_bar=False)  # learning_starts = WARMUP: collects, does not train
+    model.train(gradient_steps=10, batch_size=model.batch_size)  # first-call allocations out of the timing
+    return model
+
+
+def td3_update_rates(updates: int = 300, repeats: int = 5) -> list[dict[str, Any]]:
+    """Updates/s of plain SB3 TD3 and of each of our `VARIANTS`, medians of `repeats` interleaved runs."""
+    torch.set_num_threads(1)
+    base = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=WARMUP, td3__buffer_size=20_000)
+    td3 = base.td3
+    plain = TD3("MlpPolicy", make_vec_env(base), learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
+                learning_starts=WARMUP, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
+                policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
+                target_noise_clip=td3.target_noise_clip,
+                policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers}, seed=0, device="cpu")
+    models = {"plain SB3 TD3, fp32": _filled(plain)}
+    for label, overrides in VARIANTS.items():
+        config = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=WARMUP, td3__buffer_size=20_000,
+                                   **overrides)
+        models[label] = _filled(build_model(config, make_vec_env(config)))
+    seconds: dict[str, list[float]] = {label: [] for label in models}
+    for _ in range(repeats):
+        for label, model in models.items():
+            start = time.perf_counter()
+            model.train(gradient_steps=updates, batch_size=td3.batch_size)
+            seconds[label].append(time.perf_counter() - start)
+    rates = {label: updates / statistics.median(times) for label, times in seconds.items()}
+    reference = rates["plain SB3 TD3, fp32"]
+    return [{"update": label, "updates/s": rate, "x plain SB3": rate / reference} for label, rate in rates.items()]
+
+
+def run_td3_update(out: str = "BENCHMARKS.md", updates: int = 300, repeats: int = 5) -> str:
+    """Measure `td3_update_rates` and write the 'td3-update' block of `out`; returns it."""
+    rows = td3_update_rates(updates, repeats)
+    body = "\n\n".join([
+        f"Machine: {machine_description()}",
+        f"Networks 3 x 256, batch 256, one torch thread; {updates} updates per timing, medians of {repeats} "
+        "interleaved repeats.",
+        markdown_table(rows),
+    ])
+    write_benchmarks(out, body, block="td3-update")
+    return body

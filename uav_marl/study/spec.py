@@ -63,10 +63,8 @@ STUDY_PRESETS: dict[str, dict[str, Any]] = {
         "name": "td3_update", "train_preset": "quick", "seeds": [0, 1, 2, 3, 4],
         "overrides": {"run": {"algo": "td3", "mode": "centralized"}},
         "arms": {"td3_centralized": {},
-                 "td3_centralized_bf16": {"td3": {"precision": "bf16", "fused_optimizer": True}},
-                 "td3_centralized_bf16_utd2x": {"td3": {"precision": "bf16", "fused_optimizer": True,
-                                                         "update_to_data": 0.5}}},
-        "compare": [["td3_centralized_bf16", "td3_centralized"], ["td3_centralized_bf16_utd2x", "td3_centralized"]],
+                 "td3_centralized_bf16": {"td3": {"precision": "bf16", "fused_optimizer": True}}},
+        "compare": [["td3_centralized_bf16", "td3_centralized"]],
     },
     "smoke": {
         "name": "smoke", "train_preset": "smoke", "seeds": [0, 1], "overrides": {},
@@ -77,9 +75,8 @@ STUDY_PRESETS: dict[str, dict[str, Any]] = {
 """Studies by name. ``comparison``: {TD3, PPO} x {centralized, shared} on the quick budget and
 the paper's wind, 5 seeds. ``paper``: the same arms at the paper's 46k-episode budget (hours
 per trial on a CPU: launch it on a cluster). ``td3_update``: centralized TD3 at the quick budget
-with SB3's fp32 update, with the bf16 update and fused Adam, and with those at twice the updates
-per transition (about the fp32 arm's wall-clock), 5 seeds; its fp32 arm is `comparison`'s
-td3_centralized, so ``--reuse`` of a comparison study skips retraining it.
+with SB3's fp32 update against the bf16 update with fused Adam, 5 seeds; its fp32 arm is
+`comparison`'s td3_centralized, so ``--reuse`` of a comparison study skips retraining it.
 ``smoke``: seconds, for tests."""
 
 

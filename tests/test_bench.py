@@ -43,6 +43,16 @@ def test_time_to_target_smoke(tmp_path):
     assert markers("time-to-target")[0] in out.read_text()
 
 
+def test_td3_update_benchmark_times_every_path(tmp_path):
+    from uav_marl.bench.td3_update import VARIANTS, run_td3_update
+
+    out = tmp_path / "BENCHMARKS.md"
+    body = run_td3_update(out, updates=2, repeats=1, warmup=512)
+    for label in ("plain SB3 TD3, fp32", *VARIANTS):
+        assert f"| {label} |" in body
+    assert "| update | updates/s | x plain SB3 |" in body and markers("td3-update")[0] in out.read_text()
+
+
 def test_run_settings_name_what_differs_from_the_preset():
     quick = make_train_config("quick", run__algo="td3")
     assert run_settings(quick) == "8 worlds, 3x256, UTD 0.25, batch 256, actions cartesian, reward sigmoid"

@@ -9,6 +9,7 @@ the medians and each rate over plain SB3's.
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from typing import Any
@@ -31,30 +32,28 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 """Our update paths by label: training-config overrides."""
 
-WARMUP = 4096
-
-
-def _filled(model: Any) -> Any:
-    model.learn(WARMUP, progress_bar=False)  # learning_starts = WARMUP: collects, does not train
+def _filled(model: Any, warmup: int) -> Any:
+    model.learn(warmup, progress_bar=False)  # learning_starts = warmup: collects, does not train
     model.train(gradient_steps=10, batch_size=model.batch_size)  # first-call allocations out of the timing
     return model
 
 
-def td3_update_rates(updates: int = 300, repeats: int = 5) -> list[dict[str, Any]]:
-    """Updates/s of plain SB3 TD3 and of each of our `VARIANTS`, medians of `repeats` interleaved runs."""
+def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096) -> list[dict[str, Any]]:
+    """Updates/s of plain SB3 TD3 and of each of our `VARIANTS`, medians of `repeats` interleaved
+    runs, on replay buffers of `warmup` transitions."""
     torch.set_num_threads(1)
-    base = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=WARMUP, td3__buffer_size=20_000)
+    base = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=warmup, td3__buffer_size=20_000)
     td3 = base.td3
     plain = TD3("MlpPolicy", make_vec_env(base), learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
-                learning_starts=WARMUP, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
+                learning_starts=warmup, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
                 policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
                 target_noise_clip=td3.target_noise_clip,
                 policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers}, seed=0, device="cpu")
-    models = {"plain SB3 TD3, fp32": _filled(plain)}
+    models = {"plain SB3 TD3, fp32": _filled(plain, warmup)}
     for label, overrides in VARIANTS.items():
-        config = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=WARMUP, td3__buffer_size=20_000,
+        config = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=warmup, td3__buffer_size=20_000,
                                    **overrides)
-        models[label] = _filled(build_model(config, make_vec_env(config)))
+        models[label] = _filled(build_model(config, make_vec_env(config)), warmup)
     seconds: dict[str, list[float]] = {label: [] for label in models}
     for _ in range(repeats):
         for label, model in models.items():
@@ -66,9 +65,10 @@ def td3_update_rates(updates: int = 300, repeats: int = 5) -> list[dict[str, Any
     return [{"update": label, "updates/s": rate, "x plain SB3": rate / reference} for label, rate in rates.items()]
 
 
-def run_td3_update(out: str = "BENCHMARKS.md", updates: int = 300, repeats: int = 5) -> str:
+def run_td3_update(out: str | os.PathLike = "BENCHMARKS.md", updates: int = 300, repeats: int = 5,
+                   warmup: int = 4096) -> str:
     """Measure `td3_update_rates` and write the 'td3-update' block of `out`; returns it."""
-    rows = td3_update_rates(updates, repeats)
+    rows = td3_update_rates(updates, repeats, warmup)
     body = "\n\n".join([
         f"Machine: {machine_description()}",
         f"Networks 3 x 256, batch 256, one torch thread; {updates} updates per timing, medians of {repeats} "

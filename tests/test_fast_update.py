@@ -17,7 +17,7 @@ from uav_marl.train.runner import load_run_model, train
 pytestmark = pytest.mark.slow
 
 
-def trained_model(**overrides):
+def warmed_up_model(**overrides):
     """A smoke TD3 model (3 x 64 networks) with a buffer filled past its warm-up, not yet updated."""
     config = make_train_config("smoke", td3__hidden_layers=3, td3__hidden_units=64, **overrides)
     model = build_model(config, make_vec_env(config))
@@ -38,13 +38,16 @@ def train_from_same_state(model, steps, seed=7):
     return parameters(model)
 
 
-def test_bf16_update_in_float32_is_sb3s_update(monkeypatch):
+@pytest.mark.parametrize("n_step", [1, 3])
+def test_bf16_update_in_float32_is_sb3s_update(n_step):
     # With its hidden layers in float32, BF16Update must be SB3's TD3 update: same sampling, noise,
-    # losses, clipping, delayed actor and Polyak averaging, so the same parameters after 5 updates.
-    sb3, ours = trained_model(), trained_model(td3__precision="bf16")
+    # losses (n-step discounts too), clipping, delayed actor and Polyak averaging, so the same
+    # parameters after 5 updates.
+    sb3 = warmed_up_model(td3__n_step_returns=n_step)
+    ours = warmed_up_model(td3__n_step_returns=n_step, td3__precision="bf16")
     for a, b in zip(parameters(sb3), parameters(ours), strict=True):
         assert torch.equal(a, b)  # same seed, same warm-up: the two models start equal
-    monkeypatch.setattr(BF16Update, "hidden_dtype", torch.float32)
+    ours._bf16_update = BF16Update(ours.policy, hidden_dtype=torch.float32)
     after_sb3, after_ours = train_from_same_state(sb3, 5), train_from_same_state(ours, 5)
     assert sb3._n_updates == ours._n_updates
     for a, b in zip(after_sb3, after_ours, strict=True):
@@ -52,14 +55,12 @@ def test_bf16_update_in_float32_is_sb3s_update(monkeypatch):
 
 
 def test_bf16_losses_track_float32_on_the_same_batch():
-    model = trained_model(td3__precision="bf16")
+    model = warmed_up_model(td3__precision="bf16")
     data = model.replay_buffer.sample(model.batch_size)
     smoothing = torch.zeros_like(data.actions)
     not_done = (1 - data.dones) * model.gamma
     args = (data.observations, data.actions, data.next_observations, data.rewards, not_done, smoothing)
-    bf16 = BF16Update(model.policy)
-    fp32 = BF16Update(model.policy)
-    fp32.hidden_dtype = torch.float32
+    bf16, fp32 = BF16Update(model.policy), BF16Update(model.policy, hidden_dtype=torch.float32)
     with torch.no_grad():
         assert float(bf16.critic_loss(*args)) == pytest.approx(float(fp32.critic_loss(*args)), rel=0.03)
         assert float(bf16.actor_loss(data.observations)) == pytest.approx(
@@ -67,11 +68,21 @@ def test_bf16_losses_track_float32_on_the_same_batch():
 
 
 def test_actor_loss_leaves_the_critic_without_gradients():
-    model = trained_model(td3__precision="bf16")
+    model = warmed_up_model(td3__precision="bf16")
     model.critic.optimizer.zero_grad()
     BF16Update(model.policy).actor_loss(model.replay_buffer.sample(8).observations).backward()
     assert all(p.grad is None for p in model.critic.parameters())
     assert all(p.grad is not None for p in model.actor.parameters())
+
+
+def test_policies_of_another_shape_are_refused():
+    config = make_train_config("smoke", td3__precision="bf16")
+    model = build_model(config, make_vec_env(config))
+    model.policy.activation_fn = torch.nn.Tanh
+    with pytest.raises(ValueError, match="ReLU"):
+        BF16Update(model.policy)
+    with pytest.raises(ValueError, match="precision"):
+        type(model)("MlpPolicy", make_vec_env(config), precision="fp16")
 
 
 def test_bf16_training_is_deterministic_and_reloads_as_bf16(tmp_path):

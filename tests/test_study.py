@@ -217,7 +217,8 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
         assert copy.manifest() == origin.manifest() and copy.train_csv.read_bytes() == origin.train_csv.read_bytes()
         assert RunDir(second / "trials" / "td3_bf16" / f"seed_{k}").finished()
     run_cli("study", "report", str(second), "--episodes", "2")
-    assert "td3_bf16" in (second / "report" / "report.md").read_text()
+    text = (second / "report" / "report.md").read_text()
+    assert "td3_bf16" in text and "Copied from another study with `--reuse`" in text
 
 
 def _free_port() -> int:
@@ -345,6 +346,27 @@ def test_study_cli_mistakes_are_one_line_errors(args, message, capsys):
     err = capsys.readouterr().err.strip()
     if message is not None:
         assert message in err and len(err.splitlines()) == 1
+
+
+def test_reuse_mistakes_are_one_line_errors(tmp_path, capsys):
+    from uav_marl.cli import main
+
+    spec_file = write_spec(tmp_path / "tiny.yaml", tiny_spec())
+    started = tmp_path / "started"
+    started.mkdir()
+    write_spec(started / "study.yaml", load_spec(spec_file).to_dict())
+    (started / "engine.json").write_text(json.dumps({"storage": str(started), "experiment": "tune", "address": None}))
+    never = tmp_path / "never"
+    never.mkdir()
+    write_spec(never / "study.yaml", load_spec(spec_file).to_dict())
+    cases = [([str(spec_file), "--out", str(tmp_path / "a"), "--reuse", str(tmp_path)], "not a study directory"),
+             ([str(spec_file), "--out", str(started), "--reuse", str(started)], "applies when a study starts"),
+             ([str(spec_file), "--out", str(tmp_path / "b"), "--reuse", str(tmp_path / "b")], "not a study directory"),
+             ([str(spec_file), "--out", str(never), "--reuse", str(never)], "another study's directory")]
+    for args, message in cases:
+        assert main(["study", "run", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
 
 
 def test_a_bad_spec_file_fails_before_anything_starts(tmp_path, capsys):

@@ -99,6 +99,10 @@ class ScheduledNormalNoise(ActionNoise):
         return np.random.normal(0.0, self.sigma, self.size).astype(np.float32)
 
 
+PRECISIONS = ("fp32", "bf16")
+"""The update paths of `PaperTD3` (``td3.precision``)."""
+
+
 class PaperTD3(TD3):
     """SB3's TD3 with the paper's decaying exploration noise (clipping comes from ClippedAdam).
 
@@ -109,6 +113,8 @@ class PaperTD3(TD3):
 
     def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, precision: str = "fp32",
                  **kwargs: Any) -> None:
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision: got {precision!r}; allowed: {', '.join(PRECISIONS)}")
         self.exploration = exploration
         self.precision = precision
         self._bf16_update: BF16Update | None = None
@@ -157,7 +163,8 @@ class PaperTD3(TD3):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
             self.logger.record("train/actor_loss", torch.stack(actor_losses).mean().item())
-        self.logger.record("train/critic_loss", torch.stack(critic_losses).mean().item())
+        if critic_losses:
+            self.logger.record("train/critic_loss", torch.stack(critic_losses).mean().item())
 
     @property
     def exploration_sigma(self) -> float:

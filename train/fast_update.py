@@ -1,22 +1,22 @@
-"""A faster TD3 gradient update over the networks of an SB3 `TD3Policy` (issue 15).
+"""A faster TD3 gradient update over the networks of an SB3 `TD3Policy`.
 
 `BF16Update` computes the losses of SB3's ``TD3.train`` (the same targets, target-policy
 smoothing, twin-critic minimum and delayed actor) on the same parameters, with the
-hidden-to-hidden layers of every network in bfloat16: this CPU's AMX and AVX-512 BF16 units
-make a 256 x 256 matmul about 4x faster than float32, where the input layer (36 to 43 inputs)
-and the single-output layer gain nothing and stay float32. Weights, gradients, Adam's state,
-losses and targets stay float32 (bf16 is only the arithmetic of those matmuls), and the
-optimizers are those SB3 built, so clipping, saving, loading, prediction and resuming are
-untouched. The actor loss differentiates through detached critic weights: SB3 computes critic
+hidden-to-hidden layers of every network in bfloat16: on CPUs with AMX or AVX-512 BF16 units a
+256 x 256 matmul is about 4x faster than in float32, where the input layer (36 to 43 inputs)
+and the single-output layer gain nothing and stay float32. Weights, stored gradients, Adam's
+state, losses and targets stay float32 (those matmuls and their backward are computed in bf16),
+and the optimizers are those SB3 built, so clipping, saving, loading, prediction and resuming
+are untouched. The actor loss differentiates through detached critic weights: SB3 computes critic
 gradients there and then discards them (the critic's next ``zero_grad``), so this only skips
 work. `PaperTD3` uses it when ``td3.precision = "bf16"``; ``"fp32"`` is SB3's own update.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 from torch.nn import functional as F
 
@@ -42,16 +42,26 @@ def mlp_forward(x: torch.Tensor, layers: Layers, hidden_dtype: torch.dtype) -> t
 
 
 class BF16Update:
-    """TD3's critic and actor losses over an SB3 TD3 MlpPolicy, hidden layers in bfloat16.
+    """TD3's critic and actor losses over an SB3 TD3 MlpPolicy, hidden layers in `hidden_dtype`.
 
     Args:
-        policy: the SB3 ``TD3Policy``: its actor, critic and their targets (flat observations, no
-            shared features extractor).
+        policy: the SB3 ``TD3Policy`` of an MlpPolicy: ReLU MLPs, a tanh actor output, flat
+            observations through a FlattenExtractor, critics with their own extractor.
+        hidden_dtype: arithmetic of the hidden-to-hidden layers (float32 gives SB3's update).
+
+    Raises:
+        ValueError: for a policy of another shape, whose update this class would get wrong.
     """
 
-    hidden_dtype = torch.bfloat16
-
-    def __init__(self, policy: Any) -> None:
+    def __init__(self, policy: TD3Policy, hidden_dtype: torch.dtype = torch.bfloat16) -> None:
+        shape_ok = (policy.activation_fn is nn.ReLU and not policy.share_features_extractor
+                    and isinstance(policy.actor.features_extractor, FlattenExtractor)
+                    and isinstance(policy.critic.features_extractor, FlattenExtractor)
+                    and isinstance(policy.actor.mu[-1], nn.Tanh))
+        if not shape_ok:
+            raise ValueError("BF16Update needs an MlpPolicy with ReLU layers, a tanh actor and flat observations "
+                             "(critic features not shared); train this policy with td3.precision = 'fp32'")
+        self.hidden_dtype = hidden_dtype
         # The parameters are updated in place (optimizer steps, Polyak, load_state_dict), so the
         # layer lists stay valid for the policy's life.
         self.policy = policy

@@ -1,4 +1,4 @@
-"""TD3 gradient updates/s: plain SB3 TD3 (fp32) against our TD3's update paths (issue 15).
+"""TD3 gradient updates/s: plain SB3 TD3 (fp32) against our TD3's update paths.
 
 Every model has the paper's networks (3 x 256, actor and twin critics), batch 256 and one
 intra-op thread, and trains on a replay buffer that it filled itself from the centralized env
@@ -32,6 +32,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 """Our update paths by label: training-config overrides."""
 
+
 def _filled(model: Any, warmup: int) -> Any:
     model.learn(warmup, progress_bar=False)  # learning_starts = warmup: collects, does not train
     model.train(gradient_steps=10, batch_size=model.batch_size)  # first-call allocations out of the timing
@@ -42,7 +43,8 @@ def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096) -
     """Updates/s of plain SB3 TD3 and of each of our `VARIANTS`, medians of `repeats` interleaved
     runs, on replay buffers of `warmup` transitions."""
     torch.set_num_threads(1)
-    base = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=warmup, td3__buffer_size=20_000)
+    settings = {"run__num_worlds": 8, "td3__warmup_steps": warmup, "td3__buffer_size": 20_000}
+    base = make_train_config("paper", **settings)
     td3 = base.td3
     plain = TD3("MlpPolicy", make_vec_env(base), learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
                 learning_starts=warmup, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
@@ -51,8 +53,7 @@ def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096) -
                 policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers}, seed=0, device="cpu")
     models = {"plain SB3 TD3, fp32": _filled(plain, warmup)}
     for label, overrides in VARIANTS.items():
-        config = make_train_config("paper", run__num_worlds=8, td3__warmup_steps=warmup, td3__buffer_size=20_000,
-                                   **overrides)
+        config = make_train_config("paper", **settings, **overrides)
         models[label] = _filled(build_model(config, make_vec_env(config)), warmup)
     seconds: dict[str, list[float]] = {label: [] for label in models}
     for _ in range(repeats):

@@ -10,7 +10,8 @@ trained again. After training, a trial runs its final evaluation (cached in the 
 Study directory::
 
     study.yaml      the validated spec
-    engine.json     where Tune keeps its experiment (storage, name) for `study resume`
+    engine.json     where Tune keeps its experiment (storage, name) for `study resume`, and the
+                    trials copied from another study (``reused``)
     trials/<arm>/seed_<k>/   run directories (plus final_eval/ after training)
     tune/           Tune's experiment state (local storage)
     report/         written by `uav-marl study report`
@@ -102,8 +103,8 @@ class StudyProgress:
 
     def __init__(self, run_dirs: list[Path], episodes: list[int], interval: float = 2.0) -> None:
         self.runs, self.episodes, self.interval = [RunDir(p) for p in run_dirs], episodes, interval
-        self.bar = tqdm(total=sum(episodes), initial=self._count()[2], unit="episode", desc="study",
-                        dynamic_ncols=True)
+        self.bar = tqdm(total=sum(episodes), initial=self._count(checkpointed=True)[2], unit="episode",
+                        desc="study", dynamic_ncols=True)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
 
@@ -122,15 +123,19 @@ class StudyProgress:
         while not self._stop.wait(self.interval):
             self.refresh()
 
-    def _count(self) -> tuple[int, int, int]:
-        """(trials done, trials running, episodes trained over all trials)."""
+    def _count(self, checkpointed: bool = False) -> tuple[int, int, int]:
+        """(trials done, trials running, episodes trained over all trials); `checkpointed` counts
+        an unfinished trial up to its last checkpoint only (where a resume rewinds it to)."""
         done = running = episodes = 0
         for run, total in zip(self.runs, self.episodes, strict=True):
             if info_file(run).exists():
                 done, episodes = done + 1, episodes + total
             elif run.exists():
                 running += 1
-                episodes += min(total, run.train_rows())
+                trained = run.train_rows()
+                if checkpointed:
+                    trained = run.manifest().get("progress", {}).get("episodes", 0) if run.is_run() else 0
+                episodes += min(total, trained)
         return done, running, episodes
 
     def refresh(self) -> None:
@@ -229,8 +234,9 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         progress: show the study's progress bar.
         reuse: another study directory: each of its finished, evaluated trials whose config equals
             one of this study's trials is copied instead of trained again (the Trainer is
-            deterministic, so the copy is what training would give; wall-clock aside). Only when
-            the study starts; engine.json lists the copies.
+            deterministic, so the copy is what this code's training would give if the other
+            study ran the same code; its wall-clock is the other study's). Only when the study
+            starts; engine.json lists the copies and the report marks them.
     """
     require_study_extra()
     spec = spec if isinstance(spec, StudySpec) else load_spec(spec)
@@ -264,31 +270,47 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         lock.release()
 
 
-def reuse_trials(spec: StudySpec, study_dir: Path, source: Path) -> dict[str, str]:
-    """Copy `source`'s finished, evaluated trials into the trials of `spec` with the same config.
+def finished_trials_by_config(source: Path) -> dict[str, Path]:
+    """{config digest: run directory} of `source`'s finished, evaluated trials; a trial whose
+    config this code cannot read (another version's fields) is skipped with a warning."""
+    finished: dict[str, Path] = {}
+    for run_dir in sorted((source / "trials").glob("*/seed_*")):
+        run = RunDir(run_dir)
+        try:
+            if run.is_run() and run.finished() and info_file(run).exists():
+                finished.setdefault(config_digest(run.config()), run_dir)
+        except (ConfigError, OSError, ValueError) as err:
+            logger.warning(f"--reuse: skipping {run_dir} ({str(err).splitlines()[0]})")
+    return finished
+
+
+def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) -> dict[str, str]:
+    """Copy the `finished` trials (`finished_trials_by_config`) into the trials of `spec` with
+    the same config; each copy lands whole or not at all (copied beside, then renamed).
 
     Returns {"<arm>/seed_<k>": source run directory} of the copies.
     """
-    finished = {}
-    for run_dir in sorted((source / "trials").glob("*/seed_*")):
-        run = RunDir(run_dir)
-        if run.is_run() and run.finished() and info_file(run).exists():
-            finished.setdefault(config_digest(run.config()), run_dir)
     copies = {}
     for trial in spec.trials():
         origin = finished.get(config_digest(trial.config))
-        if origin is not None:
-            shutil.copytree(origin, trial.run_dir(study_dir))
-            copies[f"{trial.arm}/seed_{trial.seed}"] = str(origin)
+        if origin is None:
+            continue
+        target = trial.run_dir(study_dir)
+        partial = target.with_name(f".{target.name}.copying")
+        shutil.rmtree(partial, ignore_errors=True)
+        shutil.copytree(origin, partial)
+        os.replace(partial, target)
+        copies[f"{trial.arm}/seed_{trial.seed}"] = str(origin)
     return copies
 
 
 def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str | None,
-           max_concurrent: int | None, progress: bool, reuse: Path | None = None) -> Path:
+           max_concurrent: int | None, progress: bool, source: Path | None) -> Path:
+    finished = finished_trials_by_config(source) if source is not None else {}
     write_mapping(spec.to_dict(), study_dir / "study.yaml")
-    reused = reuse_trials(spec, study_dir, reuse) if reuse is not None else {}
-    if reuse is not None:
-        logger.info(f"reused {len(reused)} of {len(spec.trials())} trials from {reuse}")
+    reused = reuse_trials(spec, study_dir, finished)
+    if source is not None:
+        logger.info(f"reused {len(reused)} of {len(spec.trials())} trials from {source}")
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency)

@@ -470,10 +470,14 @@ def machine_line() -> str:
 
 
 def study_wall_clock(data: StudyData) -> float:
-    """Minutes from the first trial's creation to the last final evaluation."""
+    """Minutes from the first trial's creation to the last final evaluation (trials copied from
+    another study with `--reuse` left out)."""
     created, ended = [], []
+    reused = reused_trials(data.study_dir)
     for trial in data.spec.trials():
         run = RunDir(trial.run_dir(data.study_dir))
+        if f"{trial.arm}/seed_{trial.seed}" in reused:
+            continue
         if run.finished() and info_file(run).exists():
             created.append(datetime.datetime.fromisoformat(run.manifest()["created"]).timestamp())
             ended.append(info_file(run).stat().st_mtime)
@@ -501,6 +505,12 @@ def paper_cost_estimate(data: StudyData) -> pd.DataFrame:
         rows.append({"arm": arm, "paper episodes": paper.run.episodes, "estimated hours per trial": f"{hours:.1f}",
                      "basis": basis})
     return pd.DataFrame(rows)
+
+
+def reused_trials(study_dir: Path) -> dict[str, str]:
+    """{"<arm>/seed_<k>": source run directory} of the trials `--reuse` copied into the study."""
+    engine = study_dir / "engine.json"
+    return json.loads(engine.read_text()).get("reused", {}) if engine.is_file() else {}
 
 
 def write_study_report(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progress: bool = True) -> Path:
@@ -579,6 +589,10 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
                f"number below leaves them out. Continue with `uav-marl study resume {data.study_dir}`.\n\n"
                if data.missing else "")
     cost = paper_cost_estimate(data)
+    reused = reused_trials(data.study_dir)
+    reuse_note = (f"Copied from another study with `--reuse` (trained by it, so their wall-clock is that "
+                  f"study's, under its load): {', '.join(f'{t} (from {src})' for t, src in reused.items())}."
+                  if reused else "")
     lines = [
         f"# Study `{spec.name}`", "",
         missing + f"{len(data.scores) // len(EVAL_SCENARIOS)} finished trials: arms {', '.join(data.arms)} x seeds "
@@ -586,7 +600,7 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         f"{', '.join(map(str, spec.seeds))}) on the `{spec.train_preset}` training preset (every arm's resolved "
         f"config is its trials' `config.yaml`). Machine: {machine_line()}; study wall-clock "
         f"{study_wall_clock(data):.0f} min, trials {os.cpu_count()} at a time, one CPU and one torch thread each.",
-        "",
+        "", *([reuse_note, ""] if reuse_note else []),
         f"Final evaluation: each trial's final model, {episodes} episodes per scenario on the fixed evaluation "
         f"seed ({EVAL_SEED}), deterministic actions; a trial's score per scenario is its mean R_fair. Intervals "
         f"are 95% stratified-bootstrap intervals (rliable, {stats.REPS} replications) over seeds; IQM is the "

@@ -76,7 +76,7 @@ class TD3Config(Section):
     precision: Literal["fp32", "bf16"] = "fp32"
     """Arithmetic of the gradient updates' hidden-to-hidden layers: 'fp32' is SB3's update (bit-exact);
     'bf16' runs those matmuls in bfloat16 (AMX / AVX-512 BF16 CPUs) with float32 weights, optimizer
-    state, losses and targets (BENCHMARKS.md has the speed, README the learning over seeds)."""
+    state, losses and targets (BENCHMARKS.md has the speed, README Results the learning over seeds)."""
     fused_optimizer: bool = False
     """Adam as torch's fused kernel (one pass over all parameters of a network) instead of its
     per-tensor loop: the same algorithm, rounded differently."""

@@ -619,10 +619,13 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         "eval-a and eval-b; the verdict names a winner only when its interval excludes 0.5.", "",
         frame_table(pair_cells) if len(pairs) else "(no compare pairs)", "",
         "## The paper's claims (Sec. V)", "",
-        frame_table(claims[["mode", "claim", "measurement", "verdict"]]), "",
-        "Training reward is that of each algorithm's behaviour policy (TD3: the actor plus its decaying "
-        "Gaussian noise; PPO: its stochastic policy), as in the paper's Fig. 2(a); every other row uses the "
-        f"final models' deterministic actions. A verdict needs at least {MIN_SEEDS} seeds per arm.", "",
+        *([frame_table(claims[["mode", "claim", "measurement", "verdict"]]), "",
+           "Training reward is that of each algorithm's behaviour policy (TD3: the actor plus its decaying "
+           "Gaussian noise; PPO: its stochastic policy), as in the paper's Fig. 2(a); every other row uses the "
+           f"final models' deterministic actions. A verdict needs at least {MIN_SEEDS} seeds per arm.", ""]
+          if len(claims) else
+          ["Not judged here: the claims compare TD3 with PPO (or centralized with parameter-shared), and this "
+           "study has no such pair of arms.", ""]),
         "## Sample efficiency", "",
         "![sample efficiency](sample_efficiency.png)", "",
         "Every seed, so nothing hides behind the aggregate:", "", "![per-seed curves](per_seed_curves.png)", "",

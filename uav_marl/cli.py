@@ -478,7 +478,8 @@ class StudyResumeCommand:
     dir: tyro.conf.Positional[Path]
     """The study directory."""
     max_concurrent: int | None = None
-    """Trials at once (default: the CPU count)."""
+    """Trials at once (default: the CPU count); it can lower, not raise, the concurrency the study started with
+    (Tune restores that)."""
 
 
 @dataclass

@@ -324,7 +324,11 @@ def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str |
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,
                  address: str | None = None) -> Path:
-    """Continue an interrupted study: finished trials stay, interrupted ones resume exactly."""
+    """Continue an interrupted study: finished trials stay, interrupted ones resume exactly.
+
+    `max_concurrent` sizes the local Ray, so it can lower the trials at once; Tune restores the
+    experiment's own limit, so it cannot raise the concurrency the study started with.
+    """
     require_study_extra()
     study_dir = Path(study_dir).resolve()
     if not (study_dir / "engine.json").is_file():

@@ -457,7 +457,7 @@ class StudyRunCommand:
     """Run a study (arms x seeds of training runs) on Ray Tune; a directory holding the same study is resumed."""
 
     spec: tyro.conf.Positional[str]
-    """A study preset (comparison, paper, smoke) or a YAML/JSON spec file."""
+    """A study preset (comparison, paper, td3_update, smoke) or a YAML/JSON spec file."""
     out: Path | None = None
     """Study directory (default: studies/<name>); keep long studies outside a checkout."""
     address: str | None = None

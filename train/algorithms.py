@@ -23,7 +23,7 @@ import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 import torch
@@ -34,7 +34,7 @@ from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import Registry
-from uav_marl.train.config import TD3Config, TrainConfig
+from uav_marl.train.config import Precision, TD3Config, TrainConfig
 from uav_marl.train.fast_update import BF16Update
 
 
@@ -99,7 +99,7 @@ class ScheduledNormalNoise(ActionNoise):
         return np.random.normal(0.0, self.sigma, self.size).astype(np.float32)
 
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS: tuple[str, ...] = get_args(Precision)
 """The update paths of `PaperTD3` (``td3.precision``)."""
 
 

@@ -30,6 +30,9 @@ from uav_marl.config import (
 )
 from uav_marl.config.fields import Section, bounded
 
+Precision = Literal["fp32", "bf16"]
+"""TD3's gradient-update paths (``td3.precision``)."""
+
 
 @dataclass(frozen=True)
 class TD3Config(Section):
@@ -73,7 +76,7 @@ class TD3Config(Section):
     """Transitions of uniform random actions before learning starts (N_warm)."""
     update_to_data: float = bounded(1.0, gt=0.0, le=64.0)
     """Gradient updates per collected transition; on CPU the updates set the wall-clock."""
-    precision: Literal["fp32", "bf16"] = "fp32"
+    precision: Precision = "fp32"
     """Arithmetic of the gradient updates' hidden-to-hidden layers: 'fp32' is SB3's update (bit-exact);
     'bf16' runs those matmuls in bfloat16 (AMX / AVX-512 BF16 CPUs) with float32 weights, optimizer
     state, losses and targets (BENCHMARKS.md has the speed, README Results the learning over seeds)."""

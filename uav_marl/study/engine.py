@@ -132,8 +132,9 @@ class StudyProgress:
                 done, episodes = done + 1, episodes + total
             elif run.exists():
                 running += 1
-                trained = run.train_rows()
-                if checkpointed:
+                if not checkpointed:
+                    trained = run.train_rows()
+                else:
                     trained = run.manifest().get("progress", {}).get("episodes", 0) if run.is_run() else 0
                 episodes += min(total, trained)
         return done, running, episodes
@@ -300,7 +301,7 @@ def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) ->
         shutil.rmtree(partial, ignore_errors=True)
         shutil.copytree(origin, partial)
         os.replace(partial, target)
-        copies[f"{trial.arm}/seed_{trial.seed}"] = str(origin)
+        copies[trial.key] = str(origin)
     return copies
 
 

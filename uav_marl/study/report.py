@@ -69,6 +69,8 @@ class StudyData:
     budgets: pd.DataFrame
     train_tail: pd.DataFrame
     missing: list[str] = field(default_factory=list)
+    reused: dict[str, str] = field(default_factory=dict)
+    """{trial key: source run directory} of the trials `--reuse` copied in (engine.json)."""
 
     @property
     def arms(self) -> list[str]:
@@ -119,7 +121,7 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         ["arm", "seed", "episode", "env_steps", "wall_seconds", "scenario", "r_fair", "reward"]]
     return StudyData(spec, study_dir, pd.DataFrame(scores), curves_frame,
                      pd.concat(sweeps, ignore_index=True)[["arm", "seed", "wind_speed", "r_fair"]],
-                     pd.DataFrame(budgets).sort_values(order), pd.DataFrame(tails), missing)
+                     pd.DataFrame(budgets).sort_values(order), pd.DataFrame(tails), missing, reused_trials(study_dir))
 
 
 # --- references --------------------------------------------------------------------------------
@@ -473,10 +475,9 @@ def study_wall_clock(data: StudyData) -> float:
     """Minutes from the first trial's creation to the last final evaluation (trials copied from
     another study with `--reuse` left out)."""
     created, ended = [], []
-    reused = reused_trials(data.study_dir)
     for trial in data.spec.trials():
         run = RunDir(trial.run_dir(data.study_dir))
-        if f"{trial.arm}/seed_{trial.seed}" in reused:
+        if trial.key in data.reused:
             continue
         if run.finished() and info_file(run).exists():
             created.append(datetime.datetime.fromisoformat(run.manifest()["created"]).timestamp())
@@ -589,10 +590,9 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
                f"number below leaves them out. Continue with `uav-marl study resume {data.study_dir}`.\n\n"
                if data.missing else "")
     cost = paper_cost_estimate(data)
-    reused = reused_trials(data.study_dir)
     reuse_note = (f"Copied from another study with `--reuse` (trained by it, so their wall-clock is that "
-                  f"study's, under its load): {', '.join(f'{t} (from {src})' for t, src in reused.items())}."
-                  if reused else "")
+                  f"study's, under its load): {', '.join(f'{t} (from {src})' for t, src in data.reused.items())}."
+                  if data.reused else "")
     lines = [
         f"# Study `{spec.name}`", "",
         missing + f"{len(data.scores) // len(EVAL_SCENARIOS)} finished trials: arms {', '.join(data.arms)} x seeds "

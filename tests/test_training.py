@@ -127,7 +127,8 @@ def test_n_step_returns_use_sb3_n_step_buffer():
 
 
 @pytest.mark.parametrize(("algo", "extra"), [("td3", {}), ("ppo", {}), ("td3", {"td3__n_step_returns": 3}),
-                                            ("td3", {"td3__precision": "bf16", "td3__fused_optimizer": True})])
+                                            ("td3", {"td3__precision": "bf16", "td3__fused_optimizer": True}),
+                                            ("td3", {"td3__flat_update": True})])
 def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo, extra):
     config = make_train_config("smoke", run__algo=algo, run__episodes=8, run__checkpoint_every_episodes=4, **extra)
     reference = train(config, tmp_path / "reference")

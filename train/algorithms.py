@@ -8,8 +8,10 @@ SB3's TD3 lacks two things the paper has:
 - decaying exploration noise: `PaperTD3` sets the std of `ScheduledNormalNoise` from an
   `ExplorationSchedule` after every environment step.
 
-`PaperTD3` also has a faster gradient update, ``td3.precision = "bf16"`` (`BF16Update`, the
-same losses with bfloat16 hidden layers), and ``td3.fused_optimizer`` hands Adam ``fused=True``.
+`PaperTD3` also has a faster gradient update, `FlatTD3Update` (hand-written gradients over flat
+parameter buffers, bit for bit SB3's update): ``td3.flat_update`` runs it in float32,
+``td3.precision = "bf16"`` with bfloat16 hidden layers; ``td3.fused_optimizer`` hands Adam
+``fused=True``.
 
 The algorithms live in `ALGORITHMS` by the name of ``run.algo``: each `Algorithm` says how to
 build the model for a run, which SB3 class loads it, and how many vector steps one training
@@ -35,7 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import Registry
 from uav_marl.train.config import Precision, TD3Config, TrainConfig
-from uav_marl.train.fast_update import BF16Update
+from uav_marl.train.flat_update import FlatTD3Update
 
 
 class ClippedAdam(torch.optim.Adam):
@@ -100,7 +102,9 @@ class ScheduledNormalNoise(ActionNoise):
 
 
 PRECISIONS: tuple[str, ...] = get_args(Precision)
-"""The update paths of `PaperTD3` (``td3.precision``)."""
+"""The hidden-layer arithmetics of `PaperTD3`'s update (``td3.precision``)."""
+
+HIDDEN_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
 class PaperTD3(TD3):
@@ -108,58 +112,47 @@ class PaperTD3(TD3):
 
     Args:
         exploration: the noise schedule (None: the action noise keeps its std).
-        precision: 'fp32' trains with SB3's update; 'bf16' with `BF16Update`.
+        precision: the hidden layers' arithmetic, 'fp32' or 'bf16' (which runs on `FlatTD3Update`).
+        flat_update: train 'fp32' with `FlatTD3Update` instead of SB3's ``train``.
     """
 
     def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, precision: str = "fp32",
-                 **kwargs: Any) -> None:
+                 flat_update: bool = False, **kwargs: Any) -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision: got {precision!r}; allowed: {', '.join(PRECISIONS)}")
         self.exploration = exploration
         self.precision = precision
-        self._bf16_update: BF16Update | None = None
+        self.flat_update = flat_update
+        self._flat_update: FlatTD3Update | None = None
         super().__init__(*args, **kwargs)
         self._apply_exploration()
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_bf16_update"]
+        return [*super()._excluded_save_params(), "_flat_update"]
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3 update, or with ``precision = 'bf16'`` the same update through `BF16Update`
-        (replay sampling, smoothing noise and Polyak averaging drawn and done as SB3 does them)."""
-        if self.precision == "fp32":
+        """SB3's TD3 update, or the same update through `FlatTD3Update` (replay sampling and
+        smoothing noise drawn as SB3 draws them)."""
+        if self.precision == "fp32" and not self.flat_update:
             super().train(gradient_steps, batch_size)
             return
-        if self._bf16_update is None or self._bf16_update.policy is not self.policy:
-            self._bf16_update = BF16Update(self.policy)
-        update, actor, critic = self._bf16_update, self.actor, self.critic
+        update = self._flat_update
+        if update is None or update.policy is not self.policy or not update.is_current():
+            update = self._flat_update = FlatTD3Update(self.policy, HIDDEN_DTYPES[self.precision])
         self.policy.set_training_mode(True)
-        self._update_learning_rate([actor.optimizer, critic.optimizer])
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         critic_losses, actor_losses = [], []
-        critic_params, critic_targets = list(critic.parameters()), list(self.critic_target.parameters())
-        actor_params, actor_targets = list(actor.parameters()), list(self.actor_target.parameters())
         for _ in range(gradient_steps):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             discounts = data.discounts if data.discounts is not None else self.gamma
             smoothing = data.actions.clone().normal_(0, self.target_policy_noise)
             smoothing = smoothing.clamp(-self.target_noise_clip, self.target_noise_clip)
-            critic_loss = update.critic_loss(data.observations, data.actions, data.next_observations, data.rewards,
-                                             (1 - data.dones) * discounts, smoothing)
-            critic.optimizer.zero_grad()
-            critic_loss.backward()
-            critic.optimizer.step()
-            critic_losses.append(critic_loss.detach())
+            critic_losses.append(update.critic_step(data.observations, data.actions, data.next_observations,
+                                                    data.rewards, (1 - data.dones) * discounts, smoothing))
             if self._n_updates % self.policy_delay == 0:
-                actor_loss = update.actor_loss(data.observations)
-                actor.optimizer.zero_grad()
-                actor_loss.backward()
-                actor.optimizer.step()
-                actor_losses.append(actor_loss.detach())
-                with torch.no_grad():  # SB3's polyak_update, as two foreach ops per network
-                    for params, targets in ((critic_params, critic_targets), (actor_params, actor_targets)):
-                        torch._foreach_mul_(targets, 1 - self.tau)
-                        torch._foreach_add_(targets, params, alpha=self.tau)
+                actor_losses.append(update.actor_step(data.observations))
+                update.polyak(self.tau)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
             self.logger.record("train/actor_loss", torch.stack(actor_losses).mean().item())
@@ -243,6 +236,7 @@ def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
                        "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm,
                                             **({"fused": True} if td3.fused_optimizer else {})}},
         exploration=ExplorationSchedule.from_config(td3, config.total_steps), precision=td3.precision,
+        flat_update=td3.flat_update,
         seed=run.seed, device="cpu", verbose=0,
     )
 

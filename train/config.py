@@ -31,7 +31,7 @@ from uav_marl.config import (
 from uav_marl.config.fields import Section, bounded
 
 Precision = Literal["fp32", "bf16"]
-"""TD3's gradient-update paths (``td3.precision``)."""
+"""Arithmetic of TD3's hidden-to-hidden layers in the gradient update (``td3.precision``)."""
 
 
 @dataclass(frozen=True)
@@ -77,9 +77,12 @@ class TD3Config(Section):
     update_to_data: float = bounded(1.0, gt=0.0, le=64.0)
     """Gradient updates per collected transition; on CPU the updates set the wall-clock."""
     precision: Precision = "fp32"
-    """Arithmetic of the gradient updates' hidden-to-hidden layers: 'fp32' is SB3's update (bit-exact);
-    'bf16' runs those matmuls in bfloat16 (AMX / AVX-512 BF16 CPUs) with float32 weights, optimizer
-    state, losses and targets (BENCHMARKS.md has the speed, README Results the learning over seeds)."""
+    """Arithmetic of the gradient updates' hidden-to-hidden layers: 'fp32' as SB3; 'bf16' runs those
+    matmuls in bfloat16 (AMX / AVX-512 BF16 CPUs) with float32 weights, optimizer state, losses and
+    targets, on the flat update (BENCHMARKS.md has the speed, README Results the learning over seeds)."""
+    flat_update: bool = False
+    """Run the fp32 update with hand-written gradients over flat parameter buffers (FlatTD3Update) instead
+    of SB3's train(): bit for bit the same parameters, faster. 'bf16' always runs on it."""
     fused_optimizer: bool = False
     """Adam as torch's fused kernel (one pass over all parameters of a network) instead of its
     per-tensor loop: the same algorithm, rounded differently."""

@@ -3,8 +3,9 @@
 Every model has the paper's networks (3 x 256, actor and twin critics), batch 256 and one
 intra-op thread, and trains on a replay buffer that it filled itself from the centralized env
 (same seed, so the same transitions). Each repeat times every model's ``train(gradient_steps=N)``
-in turn, in the same process, so load on the machine falls on all of them alike; the table has
-the medians and each rate over plain SB3's.
+in turn, in the same process, on the thread's CPU clock (one torch thread does all the work, and
+time spent descheduled by other load is not counted); the table has the medians and each rate
+over plain SB3's.
 """
 
 from __future__ import annotations
@@ -27,8 +28,10 @@ from uav_marl.train.envs import make_vec_env
 VARIANTS: dict[str, dict[str, Any]] = {
     "ours, fp32 (SB3's update + clipping)": {},
     "ours, fp32 + fused Adam": {"td3__fused_optimizer": True},
-    "ours, bf16": {"td3__precision": "bf16"},
-    "ours, bf16 + fused Adam": {"td3__precision": "bf16", "td3__fused_optimizer": True},
+    "ours, fp32 flat": {"td3__flat_update": True},
+    "ours, fp32 flat + fused Adam": {"td3__flat_update": True, "td3__fused_optimizer": True},
+    "ours, bf16 (flat)": {"td3__precision": "bf16"},
+    "ours, bf16 (flat) + fused Adam": {"td3__precision": "bf16", "td3__fused_optimizer": True},
 }
 """Our update paths by label: training-config overrides."""
 
@@ -58,9 +61,9 @@ def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096) -
     seconds: dict[str, list[float]] = {label: [] for label in models}
     for _ in range(repeats):
         for label, model in models.items():
-            start = time.perf_counter()
+            start = time.thread_time()
             model.train(gradient_steps=updates, batch_size=td3.batch_size)
-            seconds[label].append(time.perf_counter() - start)
+            seconds[label].append(time.thread_time() - start)
     rates = {label: updates / statistics.median(times) for label, times in seconds.items()}
     reference = rates["plain SB3 TD3, fp32"]
     return [{"update": label, "updates/s": rate, "x plain SB3": rate / reference} for label, rate in rates.items()]
@@ -72,8 +75,8 @@ def run_td3_update(out: str | os.PathLike = "BENCHMARKS.md", updates: int = 300,
     rows = td3_update_rates(updates, repeats, warmup)
     body = "\n\n".join([
         f"Machine: {machine_description()}",
-        f"Networks 3 x 256, batch 256, one torch thread; {updates} updates per timing, medians of {repeats} "
-        "interleaved repeats.",
+        f"Networks 3 x 256, batch 256, one torch thread; {updates} updates per timing (thread CPU time), "
+        f"medians of {repeats} interleaved repeats.",
         markdown_table(rows),
     ])
     write_benchmarks(out, body, block="td3-update")

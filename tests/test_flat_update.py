@@ -142,6 +142,19 @@ def test_replaced_gradients_and_optimizer_state_are_noticed():
     assert ours._flat_update is not views
 
 
+def test_weights_loaded_in_place_are_recast():
+    # set_parameters() copies weights into the parameters in place (their views stay valid): the
+    # bf16 copies must follow, or the next update would compute with the old weights.
+    reference, ours = warmed_up_model(), warmed_up_model(td3__precision="bf16")
+    reference.__class__ = AutogradBF16TD3
+    assert_same_training(reference, ours, steps=(2,))
+    other = warmed_up_model(run__seed=1).policy.state_dict()
+    for model in (reference, ours):
+        model.set_parameters({"policy": other}, exact_match=False)
+    assert ours._flat_update.is_current()
+    assert_same_training(reference, ours, steps=(3,))
+
+
 def test_policies_of_another_shape_are_refused():
     config = make_train_config("smoke", td3__precision="bf16")
     model = build_model(config, make_vec_env(config))

@@ -139,6 +139,7 @@ class PaperTD3(TD3):
         update = self._flat_update
         if update is None or update.policy is not self.policy or not update.is_current():
             update = self._flat_update = FlatTD3Update(self.policy, HIDDEN_DTYPES[self.precision])
+        update.refresh_if_changed()  # e.g. set_parameters() loaded weights in place
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         critic_losses, actor_losses = [], []

@@ -73,6 +73,7 @@ class FlatMLPs:
         # The hidden layers compute with a low-precision copy of the whole buffer: one cast per
         # refresh instead of one per layer and forward.
         self.low = self.flat.to(hidden_dtype) if hidden_dtype != torch.float32 else self.flat
+        self._cast_versions = self._versions()
         low_values = _views(self.params, self.low)
         self.nets: list[list[_Layer]] = []
         index = 0
@@ -93,6 +94,15 @@ class FlatMLPs:
         """Recast the hidden layers' low-precision weights after the parameters changed."""
         if self.low is not self.flat:
             self.low.copy_(self.flat)
+        self._cast_versions = self._versions()
+
+    def _versions(self) -> list[int]:
+        return [p._version for p in self.params]  # bumped by every in-place write to a parameter
+
+    def refresh_if_changed(self) -> None:
+        """`refresh` when the parameters were written since (e.g. ``load_state_dict`` in place)."""
+        if self._versions() != self._cast_versions:
+            self.refresh()
 
     def forward(self, net: int, x: torch.Tensor, keep: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """Output of MLP `net` and, with `keep`, every layer's input (what its backward needs)."""
@@ -162,10 +172,20 @@ class FlatTD3Update:
         self.steppers = {id(net): _AdamStep(optimizer, net) for net, optimizer in
                          ((self.actor, policy.actor.optimizer), (self.critic, policy.critic.optimizer))}
 
+    @property
+    def nets(self) -> tuple[FlatMLPs, ...]:
+        return self.actor, self.actor_target, self.critic, self.critic_target
+
     def is_current(self) -> bool:
         """Whether the policy's parameters, gradients and Adam state are still the ones viewed here."""
-        return (all(net.is_current() for net in (self.actor, self.actor_target, self.critic, self.critic_target))
+        return (all(net.is_current() for net in self.nets)
                 and all(stepper.is_current() for stepper in self.steppers.values()))
+
+    def refresh_if_changed(self) -> None:
+        """Recast the low-precision weights of every network whose parameters were written outside
+        this update (call before a run of steps)."""
+        for net in self.nets:
+            net.refresh_if_changed()
 
     def critic_step(self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor, rewards: torch.Tensor,
                     not_done_discounts: torch.Tensor, smoothing: torch.Tensor) -> torch.Tensor:

@@ -328,9 +328,10 @@ def test_train_config_round_trip_of_every_comparison_arm():
     comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}
     assert precision["td3_centralized"] == comparison["td3_centralized"]
     assert precision["td3_centralized_bf16"].td3.precision == "bf16"
-    candidates = {t.arm: t.config for t in load_spec(Path(__file__).parents[1] / "examples" / "study_specs" /
-                                                     "td3_quick_candidates.yaml").trials() if t.seed == 0}
-    assert candidates["td3_centralized"] == comparison["td3_centralized"]
+    for spec in ("td3_quick_candidates.yaml", "td3_quick_warmup.yaml"):
+        candidates = {t.arm: t.config for t in load_spec(Path(__file__).parents[1] / "examples" / "study_specs" /
+                                                         spec).trials() if t.seed == 0}
+        assert candidates["td3_centralized"] == comparison["td3_centralized"]
 
 
 @pytest.mark.parametrize(("args", "message"), [

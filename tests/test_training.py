@@ -14,7 +14,14 @@ from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import VectorizedActionNoise
 
 from uav_marl.evaluation import run_episodes
-from uav_marl.train.algorithms import ClippedAdam, ExplorationSchedule, PaperTD3, build_model, td3_cadence
+from uav_marl.train.algorithms import (
+    ClippedAdam,
+    ControllerWarmup,
+    ExplorationSchedule,
+    PaperTD3,
+    build_model,
+    td3_cadence,
+)
 from uav_marl.train.config import load_train_config, make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.policy import TrainedPolicy, load_policy
@@ -126,9 +133,30 @@ def test_n_step_returns_use_sb3_n_step_buffer():
                           NStepReplayBuffer)
 
 
+@pytest.mark.parametrize("mode", ["centralized", "shared"])
+def test_controller_warmup_fills_the_buffer_with_noisy_controller_actions(mode):
+    def warm_buffer(policy):
+        config = make_train_config("smoke", run__mode=mode, td3__warmup_policy=policy)
+        model = build_model(config, make_vec_env(config))
+        model.learn(config.td3.warmup_steps, progress_bar=False)
+        buffer = model.replay_buffer
+        return config, buffer.observations[:buffer.pos], buffer.actions[:buffer.pos]
+
+    config, observations, actions = warm_buffer("aoa_follow")
+    observations = observations.reshape(-1, observations.shape[-1])
+    controller = ControllerWarmup(config.env, noise=0.0)(observations, np.random.default_rng(0)).clip(-1, 1)
+    assert np.abs(actions).max() <= 1.0
+    assert np.abs(actions.reshape(controller.shape) - controller).mean() < 0.25  # about the noise's 0.24
+    _, _, uniform = warm_buffer("uniform")
+    assert np.abs(uniform.reshape(controller.shape) - controller).mean() > 0.6
+    np.testing.assert_array_equal(warm_buffer("aoa_follow")[2], actions)  # same seed, same warm-up
+
+
 @pytest.mark.parametrize(("algo", "extra"), [("td3", {}), ("ppo", {}), ("td3", {"td3__n_step_returns": 3}),
                                             ("td3", {"td3__precision": "bf16", "td3__fused_optimizer": True}),
-                                            ("td3", {"td3__flat_update": True})])
+                                            ("td3", {"td3__flat_update": True}),
+                                            ("td3", {"td3__warmup_policy": "aoa_follow",  # resumed mid-warm-up
+                                                     "td3__warmup_steps": 96})])
 def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo, extra):
     config = make_train_config("smoke", run__algo=algo, run__episodes=8, run__checkpoint_every_episodes=4, **extra)
     reference = train(config, tmp_path / "reference")

@@ -8,6 +8,9 @@ SB3's TD3 lacks two things the paper has:
 - decaying exploration noise: `PaperTD3` sets the std of `ScheduledNormalNoise` from an
   `ExplorationSchedule` after every environment step.
 
+Beyond the paper, ``td3.warmup_policy = "aoa_follow"`` fills the replay buffer during the warm-up
+with a controller's noisy actions instead of uniform ones (`ControllerWarmup`).
+
 `PaperTD3` also has a faster gradient update, `FlatTD3Update` (hand-written gradients over flat
 parameter buffers, bit for bit SB3's update): ``td3.flat_update`` runs it in float32,
 ``td3.precision = "bf16"`` with bfloat16 hidden layers; ``td3.fused_optimizer`` hands Adam
@@ -35,7 +38,9 @@ from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 
-from uav_marl.config import Registry
+from uav_marl.config import EnvConfig, Registry
+from uav_marl.controllers import AoAFollow
+from uav_marl.core.observation import ObservationEncoder
 from uav_marl.train.config import Precision, TD3Config, TrainConfig
 from uav_marl.train.flat_update import FlatTD3Update
 
@@ -101,6 +106,27 @@ class ScheduledNormalNoise(ActionNoise):
         return np.random.normal(0.0, self.sigma, self.size).astype(np.float32)
 
 
+class ControllerWarmup:
+    """Warm-up actions of the aoa_follow controller plus Gaussian noise, from the VecEnv's
+    observations alone (every layout concatenates the UAVs' observations in agent order).
+
+    Args:
+        env: the environment config (the controller's tables, the observation layout).
+        noise: std of the Gaussian noise on the actions.
+    """
+
+    def __init__(self, env: EnvConfig, noise: float) -> None:
+        self.controller = AoAFollow(env)
+        self.obs_dim = ObservationEncoder(env).dim
+        self.noise = noise
+
+    def __call__(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Actions (n_envs, action_dim) for observations (n_envs, obs_dim * UAVs per env)."""
+        n_envs = observations.shape[0]
+        actions = self.controller.act_on(observations.reshape(n_envs, -1, self.obs_dim)).reshape(n_envs, -1)
+        return actions + rng.normal(0.0, self.noise, actions.shape)
+
+
 PRECISIONS: tuple[str, ...] = get_args(Precision)
 """The hidden-layer arithmetics of `PaperTD3`'s update (``td3.precision``)."""
 
@@ -114,21 +140,33 @@ class PaperTD3(TD3):
         exploration: the noise schedule (None: the action noise keeps its std).
         precision: the hidden layers' arithmetic, 'fp32' or 'bf16' (which runs on `FlatTD3Update`).
         flat_update: train 'fp32' with `FlatTD3Update` instead of SB3's ``train``.
+        warmup: the actions during the warm-up (None: SB3's uniform ones).
     """
 
     def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, precision: str = "fp32",
-                 flat_update: bool = False, **kwargs: Any) -> None:
+                 flat_update: bool = False, warmup: ControllerWarmup | None = None, **kwargs: Any) -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision: got {precision!r}; allowed: {', '.join(PRECISIONS)}")
         self.exploration = exploration
         self.precision = precision
         self.flat_update = flat_update
+        self.warmup = warmup
         self._flat_update: FlatTD3Update | None = None
         super().__init__(*args, **kwargs)
         self._apply_exploration()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_flat_update"]
+
+    def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
+                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        if self.warmup is None or self.num_timesteps >= learning_starts:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        # The noise comes from the action space's generator, as SB3's uniform warm-up draws do
+        # (so a checkpoint's random state covers it).
+        actions = self.warmup(self._last_obs, self.action_space.np_random)
+        actions = np.clip(actions, self.action_space.low, self.action_space.high).astype(np.float32)
+        return actions, self.policy.scale_action(actions)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's TD3 update, or the same update through `FlatTD3Update` (replay sampling and
@@ -238,6 +276,7 @@ def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
                                             **({"fused": True} if td3.fused_optimizer else {})}},
         exploration=ExplorationSchedule.from_config(td3, config.total_steps), precision=td3.precision,
         flat_update=td3.flat_update,
+        warmup=ControllerWarmup(config.env, td3.warmup_noise) if td3.warmup_policy == "aoa_follow" else None,
         seed=run.seed, device="cpu", verbose=0,
     )
 

@@ -74,6 +74,11 @@ class TD3Config(Section):
     """Share of the training steps over which the noise decays (then it stays at the end value)."""
     warmup_steps: int = bounded(10_000, ge=0, le=100_000_000)
     """Transitions of uniform random actions before learning starts (N_warm)."""
+    warmup_policy: Literal["uniform", "aoa_follow"] = "uniform"
+    """What acts during the warm-up: SB3's uniform random actions (the paper), or the aoa_follow
+    controller on the agents' own observations plus Gaussian noise of std warmup_noise."""
+    warmup_noise: float = bounded(0.3, ge=0.0, le=10.0)
+    """Std of the noise on the warm-up controller's actions (action units; clipped to the box)."""
     update_to_data: float = bounded(1.0, gt=0.0, le=64.0)
     """Gradient updates per collected transition; on CPU the updates set the wall-clock."""
     precision: Precision = "fp32"

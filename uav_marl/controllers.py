@@ -122,7 +122,11 @@ class AoAFollow:
         return np.interp(-spread, -self.spreads, self.distances)
 
     def act(self, step: WorldStep) -> np.ndarray:
-        obs = step.observation.astype(np.float64)
+        return self.act_on(step.observation)
+
+    def act_on(self, observation: np.ndarray) -> np.ndarray:
+        """Actions (..., D, 2) from the UAVs' observations (..., D, obs_dim) alone."""
+        obs = observation.astype(np.float64)
         direction = obs[..., self.direction_slice]
         distance = self.estimated_distance(obs[..., self.spread_index])
         return commanded_action(direction * distance[..., None], self.config)

@@ -3,8 +3,8 @@
 `FlatTD3Update` computes what SB3's ``TD3.train`` computes (the clipped double-Q target with
 target-policy smoothing, the twin-critic MSE, the delayed actor loss through the first critic,
 gradient clipping, Adam and Polyak averaging) without autograd: at the paper's network size
-(3 x 256, batch 256) one update is a few dozen matmuls and ~300 small tensor ops, and on a CPU
-autograd's bookkeeping around those ops costs about as much as the matmuls themselves. Here
+(3 x 256, batch 256) one update is a few dozen matmuls among about a thousand small ATen calls,
+and on a CPU autograd's bookkeeping around them costs about as much as the matmuls themselves. Here
 every forward keeps the activations its backward needs, every backward is the chain rule written
 out with the same ATen ops autograd would call (``mm``, ``sum``, ``threshold_backward``,
 ``tanh_backward``), and the results are bit for bit those of autograd:
@@ -16,7 +16,7 @@ out with the same ATen ops autograd would call (``mm``, ``sum``, ``threshold_bac
 
 Each network's parameters and gradients become views of one flat float32 buffer, so the bf16
 weights are one cast per optimizer step rather than one per layer and forward, and with a fused
-Adam the clip and the step are three ops per network instead of a Python loop over its tensors.
+Adam the clip and the step are a handful of calls per network instead of the optimizer's Python.
 The parameters stay the policy's own tensors (saving, loading, prediction and SB3's optimizers
 see nothing new); anything that replaces them or the optimizer's state (``load_state_dict``,
 ``zero_grad(set_to_none=True)``) is noticed by `is_current`, and `PaperTD3` rebuilds the views.
@@ -143,7 +143,7 @@ class FlatTD3Update:
     Args:
         policy: the SB3 ``TD3Policy`` of an MlpPolicy: ReLU MLPs, a tanh actor output, flat
             observations through a FlattenExtractor, critics with their own extractor, and Adam
-            optimizers (SB3's or `ClippedAdam`) without amsgrad.
+            optimizers (SB3's or `ClippedAdam`) without amsgrad, maximize or decoupled weight decay.
         hidden_dtype: arithmetic of the hidden-to-hidden layers (float32 gives SB3's update).
 
     Raises:
@@ -157,7 +157,8 @@ class FlatTD3Update:
                     and isinstance(policy.critic.features_extractor, FlattenExtractor)
                     and isinstance(policy.actor.mu[-1], nn.Tanh)
                     and all(isinstance(o, torch.optim.Adam) and len(o.param_groups) == 1
-                            and not o.param_groups[0]["amsgrad"] and not o.param_groups[0]["maximize"]
+                            and not any(o.param_groups[0].get(flag) for flag in
+                                        ("amsgrad", "maximize", "decoupled_weight_decay"))
                             for o in optimizers))
         if not shape_ok:
             raise ValueError("the flat TD3 update needs an MlpPolicy with ReLU layers, a tanh actor, flat "

@@ -328,7 +328,7 @@ def test_train_config_round_trip_of_every_comparison_arm():
     comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}
     assert precision["td3_centralized"] == comparison["td3_centralized"]
     assert precision["td3_centralized_bf16"].td3.precision == "bf16"
-    for spec in ("td3_quick_candidates.yaml", "td3_quick_warmup.yaml"):
+    for spec in ("td3_quick_candidates.yaml", "td3_quick_candidates_2.yaml"):
         candidates = {t.arm: t.config for t in load_spec(Path(__file__).parents[1] / "examples" / "study_specs" /
                                                          spec).trials() if t.seed == 0}
         assert candidates["td3_centralized"] == comparison["td3_centralized"]

@@ -162,7 +162,8 @@ class FlatTD3Update:
                             for o in optimizers))
         if not shape_ok:
             raise ValueError("the flat TD3 update needs an MlpPolicy with ReLU layers, a tanh actor, flat "
-                             "observations (critic features not shared) and Adam without amsgrad; train this "
+                             "observations (critic features not shared) and Adam without amsgrad, maximize or "
+                             "decoupled weight decay; train this "
                              "policy with td3.precision = 'fp32' and td3.flat_update = false")
         self.policy = policy
         self.actor = FlatMLPs([policy.actor.mu], hidden_dtype)
@@ -170,8 +171,8 @@ class FlatTD3Update:
         self.critic = FlatMLPs(policy.critic.q_networks, hidden_dtype)
         self.critic_target = FlatMLPs(policy.critic_target.q_networks, hidden_dtype)
         self.obs_dim = policy.actor.mu[0].in_features
-        self.steppers = {id(net): _AdamStep(optimizer, net) for net, optimizer in
-                         ((self.actor, policy.actor.optimizer), (self.critic, policy.critic.optimizer))}
+        self.actor_adam = _AdamStep(policy.actor.optimizer, self.actor)
+        self.critic_adam = _AdamStep(policy.critic.optimizer, self.critic)
 
     @property
     def nets(self) -> tuple[FlatMLPs, ...]:
@@ -180,7 +181,7 @@ class FlatTD3Update:
     def is_current(self) -> bool:
         """Whether the policy's parameters, gradients and Adam state are still the ones viewed here."""
         return (all(net.is_current() for net in self.nets)
-                and all(stepper.is_current() for stepper in self.steppers.values()))
+                and self.actor_adam.is_current() and self.critic_adam.is_current())
 
     def refresh_if_changed(self) -> None:
         """Recast the low-precision weights of every network whose parameters were written outside
@@ -204,7 +205,7 @@ class FlatTD3Update:
                 error = q - target_q
                 loss = loss + error.square().mean()
                 self.critic.backward(i, error * (2.0 / error.numel()), kept)  # F.mse_loss's backward
-            self.steppers[id(self.critic)].step()
+            self.critic_adam.step()
         return loss
 
     def actor_step(self, obs: torch.Tensor) -> torch.Tensor:
@@ -216,7 +217,7 @@ class FlatTD3Update:
             input_grad = self.critic.backward(0, torch.full_like(q, -1.0 / q.numel()), kept_critic, weights=False,
                                               input_grad=True)
             self.actor.backward(0, tanh_backward(input_grad[:, self.obs_dim:], actions), kept_actor)
-            self.steppers[id(self.actor)].step()
+            self.actor_adam.step()
         return -q.mean()
 
     def polyak(self, tau: float) -> None:
@@ -262,10 +263,13 @@ class _AdamStep:
                    for i, (p, state) in enumerate(zip(self.params, self.states, strict=True)))
 
     def step(self) -> None:
-        if not self.direct:
+        if self.direct:
+            self._fused_step()
+        else:
             self.optimizer.step()
-            self.net.refresh()
-            return
+        self.net.refresh()
+
+    def _fused_step(self) -> None:
         grads = [p.grad for p in self.params]
         max_norm = getattr(self.optimizer, "max_grad_norm", None)
         if max_norm is not None:
@@ -277,4 +281,3 @@ class _AdamStep:
         torch._fused_adam_(self.params, grads, self.tensors["exp_avg"], self.tensors["exp_avg_sq"], [],
                            self.tensors["step"], lr=group["lr"], beta1=group["betas"][0], beta2=group["betas"][1],
                            weight_decay=group["weight_decay"], eps=group["eps"], amsgrad=False, maximize=False)
-        self.net.refresh()

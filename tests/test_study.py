@@ -20,6 +20,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from uav_marl.bench.time_to_target import first_reaching
 from uav_marl.config import ConfigError
 from uav_marl.study import stats
 from uav_marl.study.spec import STUDY_PRESETS, load_spec, spec_from_dict
@@ -158,8 +159,8 @@ def test_rliable_aggregates_match_hand_computations():
 def test_time_to_target_is_the_first_point_where_every_scenario_reaches_it():
     points = np.array([10.0, 20.0, 30.0, 40.0])
     values = np.array([[1.0, 5.0], [9.0, 5.0], [9.0, 9.0], [1.0, 1.0]])
-    assert stats.first_reaching(points, values, np.array([8.0, 8.0])) == 30.0
-    assert stats.first_reaching(points, values, np.array([10.0, 1.0])) == float("inf")
+    assert first_reaching(points, values, np.array([8.0, 8.0])) == 30.0
+    assert first_reaching(points, values, np.array([10.0, 1.0])) == float("inf")
 
 
 # --- the engine end to end -----------------------------------------------------------------------

@@ -55,6 +55,13 @@ def hover_reference(config: EnvConfig, episodes: int) -> dict[str, float]:
             for s in EVAL_SCENARIOS}
 
 
+def first_reaching(points: np.ndarray, values: np.ndarray, targets: np.ndarray) -> float:
+    """The first of `points` (ascending) at which every column of `values` (points x tasks)
+    reaches its target, or inf if none does."""
+    reached = np.all(values >= targets[None, :], axis=1)
+    return float(points[np.argmax(reached)]) if reached.any() else float("inf")
+
+
 def _scenario_means(rows: Any) -> dict[str, float]:
     """Mean R_fair per scenario of one evaluation point's rows (dicts or a DataFrame)."""
     return pd.DataFrame(rows).groupby("scenario")["r_fair"].mean().to_dict()
@@ -77,17 +84,18 @@ def time_to_target(config: TrainConfig, run_dir: str | os.PathLike, label: str, 
     else:
         Trainer(config, run.path).train(
             stop=lambda state, rows: reached(_scenario_means(rows)) or state["wall_seconds"] > 60 * limit_minutes)
-    points = [(episode, group) for episode, group in run.eval_metrics().groupby("episode", sort=True)]
-    hit = next(((e, g) for e, g in points if reached(_scenario_means(g))), None)
-    episode, group = hit if hit is not None else points[-1]
-    means = _scenario_means(group)
+    rows = run.eval_metrics()
+    curves = rows.groupby(["episode", "scenario"])["r_fair"].mean().unstack()  # evaluation points x scenarios
+    hit = first_reaching(curves.index.to_numpy(dtype=float), curves[list(target)].to_numpy(),
+                         np.array(list(target.values())))
+    episode = int(hit) if np.isfinite(hit) else int(curves.index[-1])
+    at, means, best = rows[rows["episode"] == episode].iloc[0], curves.loc[episode], curves.max()
     return {"run": label, "settings": run_settings(config),
             "target R_fair (a / b)": f"{target['eval-a']:.1f} / {target['eval-b']:.1f}",
-            "reached": "yes" if hit is not None else f"no (limit {limit_minutes:g} min)",
-            "wall-clock (min)": float(group["wall_seconds"].iloc[0]) / 60, "env steps": int(group["env_steps"].iloc[0]),
+            "reached": "yes" if np.isfinite(hit) else f"no (limit {limit_minutes:g} min)",
+            "wall-clock (min)": float(at["wall_seconds"]) / 60, "env steps": int(at["env_steps"]),
             "episodes": int(episode), "eval R_fair (a / b)": f"{means['eval-a']:.1f} / {means['eval-b']:.1f}",
-            "best so far (a / b)": "{:.1f} / {:.1f}".format(
-                *(max(_scenario_means(g)[s] for _, g in points if _scenario_means(g)) for s in ("eval-a", "eval-b")))}
+            "best so far (a / b)": f"{best['eval-a']:.1f} / {best['eval-b']:.1f}"}
 
 
 def run_settings(config: TrainConfig) -> str:

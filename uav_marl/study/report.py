@@ -23,7 +23,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from uav_marl.bench.time_to_target import hover_reference
+from uav_marl.bench.time_to_target import first_reaching, hover_reference
 from uav_marl.bench.timing import cpu_model
 from uav_marl.config import EVAL_SCENARIOS, ConfigError, EnvConfig, atomic_write_text, config_to_dict
 from uav_marl.controllers import CONTROLLERS, make_controller
@@ -169,7 +169,7 @@ def time_to_target(curves: pd.DataFrame, targets: np.ndarray) -> pd.DataFrame:
     for (arm, seed), group in curves.groupby(["arm", "seed"], sort=False):
         table = group.pivot(index="episode", columns="scenario", values="r_fair")[list(EVAL_SCENARIOS)]
         meta = group.groupby("episode")[["env_steps", "wall_seconds"]].first().loc[table.index]
-        episode = stats.first_reaching(table.index.to_numpy(dtype=float), table.to_numpy(), targets)
+        episode = first_reaching(table.index.to_numpy(dtype=float), table.to_numpy(), targets)
         hit = math.isfinite(episode)
         rows.append({"arm": arm, "seed": seed, "reached": hit, "episodes": episode,
                      "env_steps": float(meta.loc[episode, "env_steps"]) if hit else math.inf,

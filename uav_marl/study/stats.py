@@ -126,9 +126,3 @@ def verdict(low: float, high: float, threshold: float, higher_holds: bool = True
         above, below = below, above
     return "holds" if above else "does not hold" if below else "inconclusive at this budget"
 
-
-def first_reaching(points: np.ndarray, values: np.ndarray, targets: np.ndarray) -> float:
-    """The first of `points` (ascending) at which every column of `values` (points x tasks)
-    reaches its target, or inf if none does."""
-    reached = np.all(values >= targets[None, :], axis=1)
-    return float(points[np.argmax(reached)]) if reached.any() else float("inf")

@@ -4,8 +4,9 @@ Every model has the paper's networks (3 x 256, actor and twin critics), batch 25
 intra-op thread, and trains on a replay buffer that it filled itself from the centralized env
 (same seed, so the same transitions). Each repeat times every model's ``train(gradient_steps=N)``
 in turn, in the same process, on the thread's CPU clock (one torch thread does all the work, and
-time spent descheduled by other load is not counted); the table has the medians and each rate
-over plain SB3's.
+time spent descheduled by other load is not counted); the table has the median rates and the
+median over repeats of each rate over plain SB3's in the same repeat (the machine's speed drifts
+between repeats; within one it moves every model alike).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 import torch
 from stable_baselines3 import TD3
 
-from uav_marl.bench.timing import machine_description
+from uav_marl.bench.timing import machine_description, median_ratio
 from uav_marl.bench.writer import write_benchmarks
 from uav_marl.tables import markdown_table
 from uav_marl.train.algorithms import build_model
@@ -43,8 +44,8 @@ def _filled(model: Any, warmup: int) -> Any:
 
 
 def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096) -> list[dict[str, Any]]:
-    """Updates/s of plain SB3 TD3 and of each of our `VARIANTS`, medians of `repeats` interleaved
-    runs, on replay buffers of `warmup` transitions."""
+    """Updates/s of plain SB3 TD3 and of each of our `VARIANTS` (medians of `repeats` interleaved
+    runs, on replay buffers of `warmup` transitions) and each one's median per-repeat ratio to plain SB3."""
     torch.set_num_threads(1)
     settings = {"run__num_worlds": 8, "td3__warmup_steps": warmup, "td3__buffer_size": 20_000}
     base = make_train_config("paper", **settings)
@@ -64,9 +65,9 @@ def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096) -
             start = time.thread_time()
             model.train(gradient_steps=updates, batch_size=td3.batch_size)
             seconds[label].append(time.thread_time() - start)
-    rates = {label: updates / statistics.median(times) for label, times in seconds.items()}
-    reference = rates["plain SB3 TD3, fp32"]
-    return [{"update": label, "updates/s": rate, "x plain SB3": rate / reference} for label, rate in rates.items()]
+    plain = seconds["plain SB3 TD3, fp32"]
+    return [{"update": label, "updates/s": updates / statistics.median(times),
+             "x plain SB3": median_ratio(plain, times)} for label, times in seconds.items()]
 
 
 def run_td3_update(out: str | os.PathLike = "BENCHMARKS.md", updates: int = 300, repeats: int = 5,
@@ -76,7 +77,7 @@ def run_td3_update(out: str | os.PathLike = "BENCHMARKS.md", updates: int = 300,
     body = "\n\n".join([
         f"Machine: {machine_description()}",
         f"Networks 3 x 256, batch 256, one torch thread; {updates} updates per timing (thread CPU time), "
-        f"medians of {repeats} interleaved repeats.",
+        f"medians of {repeats} interleaved repeats (the ratio: the median of the per-repeat ratios).",
         markdown_table(rows),
     ])
     write_benchmarks(out, body, block="td3-update")

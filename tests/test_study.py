@@ -216,6 +216,10 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     for k in (0, 1):
         copy, origin = RunDir(second / "trials" / "td3" / f"seed_{k}"), RunDir(study / "trials" / "td3" / f"seed_{k}")
         assert copy.manifest() == origin.manifest() and copy.train_csv.read_bytes() == origin.train_csv.read_bytes()
+        # Checkpoints and the final model are hard links (never written again); the rest is copied.
+        checkpoint = next(copy.checkpoints_dir.glob("*/*"))
+        assert checkpoint.samefile(origin.path / checkpoint.relative_to(copy.path))
+        assert copy.final_model.samefile(origin.final_model) and not copy.train_csv.samefile(origin.train_csv)
         assert RunDir(second / "trials" / "td3_bf16" / f"seed_{k}").finished()
     run_cli("study", "report", str(second), "--episodes", "2")
     text = (second / "report" / "report.md").read_text()

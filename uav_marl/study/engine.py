@@ -19,6 +19,7 @@ Study directory::
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import json
 import logging
@@ -285,9 +286,22 @@ def finished_trials_by_config(source: Path) -> dict[str, Path]:
     return finished
 
 
+def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
+    """Hard-link a file of `origin` that is never written again once in place (a checkpoint's or
+    the final model: written beside, then renamed), else copy it; copy where no link can go."""
+    if Path(source) == origin.final_model or origin.checkpoints_dir in Path(source).parents:
+        try:
+            os.link(source, target)
+            return
+        except OSError:  # another file system, or one without hard links
+            pass
+    shutil.copy2(source, target)
+
+
 def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) -> dict[str, str]:
     """Copy the `finished` trials (`finished_trials_by_config`) into the trials of `spec` with
-    the same config; each copy lands whole or not at all (copied beside, then renamed).
+    the same config; each copy lands whole or not at all (copied beside, then renamed). The
+    checkpoints and the final model, nearly all of a run's bytes, are hard links to the origin's.
 
     Returns {"<arm>/seed_<k>": source run directory} of the copies.
     """
@@ -299,7 +313,7 @@ def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) ->
         target = trial.run_dir(study_dir)
         partial = target.with_name(f".{target.name}.copying")
         shutil.rmtree(partial, ignore_errors=True)
-        shutil.copytree(origin, partial)
+        shutil.copytree(origin, partial, copy_function=functools.partial(_link_or_copy, RunDir(origin)))
         os.replace(partial, target)
         copies[trial.key] = str(origin)
     return copies

@@ -6,6 +6,10 @@
 # the disc mapping with the gentler sigmoid (slope 0.1, midpoint 10) alone, the aoa_follow
 # warm-up (td3.warmup_policy, noise 0.3) alone, and both. td3_centralized is the quick preset
 # itself (comparison's arm, so `--reuse ~/studies/comparison` copies it).
+# Decision rule, fixed before the results: `quick` adopts an arm when its final R_fair beats the
+# quick preset with P(arm > quick)'s 95% interval above 0.5, or when it reaches the time-to-target
+# on at least 3 of the 5 seeds (the quick preset: 0/5) with a final R_fair interval overlapping or
+# above the quick preset's; when two arms qualify, the simpler change (fewer fields).
 #   uav-marl study run examples/study_specs/td3_quick_candidates_2.yaml --out ~/studies/td3_quick_candidates_2 \
 #       --reuse ~/studies/comparison
 name: td3_quick_candidates_2

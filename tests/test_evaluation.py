@@ -10,6 +10,7 @@ import pytest
 from matplotlib.image import imread
 
 from uav_marl import ConfigError, make_config
+from uav_marl.analysis import per_step
 from uav_marl.cli import main
 from uav_marl.controllers import CONTROLLERS, make_controller
 from uav_marl.demo import run_demo
@@ -145,3 +146,21 @@ def test_static_commands_no_move_in_either_action_mapping():
         config = make_config(wind="none", uavs__action_mapping=mapping)
         _, [static] = run_episodes(make_controller("static", config), config, "eval-b", record=True)
         assert np.array_equal(static.uav_position[0], static.uav_position[-1])
+
+
+class PushNorth:
+    """Full speed in +y, whatever it sees: every UAV ends up pressed against y_max."""
+
+    def reset(self, world):
+        pass
+
+    def act(self, step):
+        return np.broadcast_to([0.0, 1.0], (*step.observation.shape[:2], 2)).copy()
+
+
+def test_per_step_marks_a_uav_parked_at_the_area_edge():
+    config = make_config()
+    _, [north] = run_episodes(PushNorth(), config, "eval-a", record=True)
+    _, [hover] = run_episodes(make_controller("hover_oracle", config), config, "eval-a", record=True)
+    assert (per_step(north, config).groupby("uav")["at_edge"].mean() > 0.7).all()
+    assert (per_step(hover, config)["at_edge"] == 0.0).all()

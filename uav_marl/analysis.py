@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from uav_marl.config import EnvConfig
 from uav_marl.core import ACTION_MAPPINGS
-from uav_marl.core.geometry import norm2d
+from uav_marl.core.geometry import area_bounds, norm2d
 from uav_marl.evaluation import Trajectory
 from uav_marl.render import colour
 
@@ -39,12 +39,24 @@ def commanded_moves(trajectory: Trajectory, config: EnvConfig) -> np.ndarray:
     return ACTION_MAPPINGS[config.uavs.action_mapping].move(trajectory.actions, config.uavs.r_max)
 
 
+EDGE_TOLERANCE_M = 1.0
+"""A UAV this close to the area's boundary is at its edge (the World clips positions onto it)."""
+
+
+def at_edge(positions: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """Whether each position (..., 2) lies on the area's edge, within `EDGE_TOLERANCE_M`."""
+    low, high = area_bounds(config.world, EDGE_TOLERANCE_M)
+    return np.any((positions <= low) | (positions >= high), axis=-1)
+
+
 def per_step(trajectory: Trajectory, config: EnvConfig) -> pd.DataFrame:
     """One row per (step, UAV): distance to its hotspot, its UEs' SINR and rate, AoA spread,
-    wind speed, drift, and the commanded heading and step length."""
+    wind speed, drift, the commanded heading and step length, and whether it is at the area's
+    edge (a trained policy may park a UAV against the boundary, which holds it against the wind)."""
     moves = commanded_moves(trajectory, config)  # (T, D, 2)
     steps, n_uavs = moves.shape[:2]
     distance = norm2d(trajectory.uav_position - trajectory.hotspot_centre)
+    edge = at_edge(trajectory.uav_position, config)
     t = np.arange(1, steps + 1)
     frames = []
     for d in range(n_uavs):
@@ -59,6 +71,7 @@ def per_step(trajectory: Trajectory, config: EnvConfig) -> pd.DataFrame:
             "drift_m": trajectory.drift[1:, d],
             "heading_deg": np.degrees(np.arctan2(moves[:, d, 1], moves[:, d, 0])),
             "step_m": norm2d(moves[:, d]),
+            "at_edge": edge[1:, d].astype(float),
         }))
     return pd.concat(frames, ignore_index=True)
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -19,6 +22,7 @@ from uav_marl.report import DPI, FIGURE_SIZE
 from uav_marl.train.config import make_train_config
 from uav_marl.train.runner import train
 
+ROOT = Path(__file__).resolve().parents[1]
 POSITION_ORACLE_TOLERANCE = 0.5
 """R_fair the position oracle may fall below hover_oracle: it optimises the expected channel,
 while the episodes it is scored on draw shadowing and fading."""
@@ -77,6 +81,19 @@ def png_ok(path, size=None):
     if size is not None:
         assert image.shape[:2] == (size[1], size[0]), path
     assert image[..., :3].std() > 0.01, f"{path} looks blank"
+
+
+@pytest.mark.slow
+def test_edge_share_example_tables_every_finished_run(smoke_runs, capsys, monkeypatch):
+    spec = importlib.util.spec_from_file_location("edge_share", ROOT / "examples" / "edge_share.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    monkeypatch.setattr(sys, "argv", ["edge_share.py", *map(str, smoke_runs), "--from-step", "0"])
+    example.main()
+    table = capsys.readouterr().out
+    assert "| hover_oracle | " in table and "0% / 0% / 0%" in table
+    for run in smoke_runs:
+        assert f"| {run.name} | " in table
 
 
 @pytest.mark.slow

@@ -1,0 +1,70 @@
+"""How much of an evaluation episode each trained policy keeps its UAVs on the area's edge.
+
+A trained policy may park a UAV against the area's boundary (the World clips positions onto it),
+where it stays whatever the wind does across the boundary, at the price of distance to its
+hotspot. For every finished trial of the given studies (or run directories) this rolls out the
+final model on eval-a and eval-b (the trainer's evaluation episodes and seed) and prints, per
+trial, the mean R_fair and the share of steps from `--from-step` on that its UAVs spend on the
+edge (`uav_marl.analysis.at_edge`), with hover_oracle's for reference.
+
+Run:  python examples/edge_share.py ~/studies/comparison [more studies or run dirs] [--from-step 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from uav_marl.analysis import at_edge
+from uav_marl.config import EVAL_SCENARIOS
+from uav_marl.controllers import make_controller
+from uav_marl.evaluation import run_episodes
+from uav_marl.tables import markdown_table
+from uav_marl.train.config import load_train_config
+from uav_marl.train.policy import load_policy
+from uav_marl.train.rundir import RunDir
+
+
+def finished_runs(paths: list[Path]) -> list[Path]:
+    """The finished run directories among `paths`, each a run or a study (its trials/*/seed_*)."""
+    runs = []
+    for path in paths:
+        candidates = sorted(path.glob("trials/*/seed_*")) if (path / "trials").is_dir() else [path]
+        runs += [run for run in candidates if RunDir(run).finished()]
+    return runs
+
+
+def edge_row(label: str, policy, config, episodes: int, from_step: int) -> dict:
+    """Mean R_fair and the share of steps on the edge per UAV (D columns), per scenario."""
+    row = {"trial": label}
+    for scenario in EVAL_SCENARIOS:
+        rows, trajectories = run_episodes(policy, config, scenario, episodes, record=True)
+        edge = np.mean([at_edge(t.uav_position[from_step:], config) for t in trajectories], axis=(0, 1))
+        row[f"{scenario} R_fair"] = float(np.mean([r["r_fair"] for r in rows]))
+        row[f"{scenario} on edge per UAV"] = " / ".join(f"{share:.0%}" for share in edge)
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+", type=Path, help="study directories or run directories")
+    parser.add_argument("--from-step", type=int, default=64, help="count steps from this one (after the fly-in)")
+    args = parser.parse_args()
+    runs = finished_runs(args.paths)
+    if not runs:
+        parser.error("no finished run among the given paths")
+    train_config = load_train_config(runs[0] / "config.yaml")
+    config, episodes = train_config.env, train_config.run.eval_episodes
+    rows = [edge_row("hover_oracle", make_controller("hover_oracle", config), config, episodes, args.from_step)]
+    for run in runs:
+        run_config = load_train_config(run / "config.yaml")
+        in_study = run.parent.parent.name == "trials"
+        label = f"{run.parents[2].name}: {run.parent.name}/{run.name}" if in_study else run.name
+        rows.append(edge_row(label, load_policy(run), run_config.env, episodes, args.from_step))
+    print(markdown_table(rows))
+
+
+if __name__ == "__main__":
+    main()

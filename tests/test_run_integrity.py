@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from pathlib import Path
 
 import cloudpickle
 import numpy as np
@@ -23,11 +24,13 @@ import pandas as pd
 import pytest
 import yaml
 
+import uav_marl
 from uav_marl import ConfigError, make_config
 from uav_marl.cli import main
 from uav_marl.controllers import make_controller
 from uav_marl.evaluation import EvaluationDir, run_evaluation, wind_sweep
 from uav_marl.report import relative_sweep, report_from_folders, sweep_figure
+from uav_marl.train import runner
 from uav_marl.train.algorithms import ExplorationSchedule
 from uav_marl.train.checkpoint import FORMAT, CheckpointError, decode_state, encode_state, load_model
 from uav_marl.train.config import make_train_config
@@ -151,6 +154,22 @@ def test_more_episodes_extend_a_finished_run_exactly(tmp_path, references):
     assert_same_metrics(run, references["ppo"])  # PPO has no budget-dependent schedule
     assert RunDir(run).finished() and RunDir(run).config() == RunDir(references["ppo"]).config()
     assert load_policy(run).source["model"] == "final_model.zip"
+
+
+@pytest.mark.slow
+def test_the_manifest_records_the_code_revision_and_a_resume_with_other_code(tmp_path, monkeypatch, caplog):
+    root = Path(uav_marl.__file__).resolve().parents[1]
+    run = crashed_run(tmp_path / "run", eight_episodes("ppo"), monkeypatch)
+    started = RunDir(run).manifest()["code_revision"]
+    if (root / ".git").exists():
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout
+        assert started.removesuffix("+dirty") == head.strip()
+    else:
+        assert started is None
+    monkeypatch.setattr(runner, "code_revision", lambda: "f00d+dirty")
+    resume(run)
+    assert RunDir(run).manifest()["resumed_with_revisions"] == ["f00d+dirty"]
+    assert "resuming with the code at f00d+dirty" in caplog.text
 
 
 @pytest.mark.slow

@@ -20,6 +20,7 @@ import os
 import platform
 import shutil
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -65,6 +66,23 @@ def package_versions() -> dict[str, str]:
     return {"python": platform.python_version(), "uav_marl": uav_marl.__version__, "numpy": numpy.__version__,
             "torch": torch.__version__, "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
             "stable_baselines3": stable_baselines3.__version__, "supersuit": getattr(supersuit, "__version__", "?")}
+
+
+def code_revision() -> str | None:
+    """The git commit of the checkout this process imports uav_marl from, with "+dirty" when its
+    tracked files differ from that commit; None for an installed copy (no checkout around it)."""
+    root = Path(uav_marl.__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        return None
+    try:
+        def git(*args: str) -> str:
+            return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, check=True,
+                                  timeout=30).stdout.strip()
+
+        commit, changes = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ("+dirty" if changes else "")
 
 
 class EpisodeRecorder(BaseCallback):
@@ -145,7 +163,8 @@ class Trainer:
             logger.warning(f"{self.run_dir} holds a run that never reached its first checkpoint; starting it over")
         self.run.write_config(self.config)
         self.manifest = {
-            "versions": package_versions(), "seed": self.config.run.seed, "algo": self.config.run.algo,
+            "versions": package_versions(), "code_revision": code_revision(),
+            "seed": self.config.run.seed, "algo": self.config.run.algo,
             "mode": self.config.run.mode, "command": self.command, "finished": False, "checkpoints": [],
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "config_sha256": config_digest(self.config),
@@ -205,8 +224,20 @@ class Trainer:
                 logger.info(f"{self.run_dir}: run.episodes {on_disk.run.episodes} -> {wanted.run.episodes}")
         if extended:
             state["trainer"].pop("total_chunks", None)  # a stop rule's end no longer stands
+        self._note_code_revision()
         self.config = wanted
         return entry, state
+
+    def _note_code_revision(self) -> None:
+        """Record (with the next checkpoint) and warn when this resume runs other code than the run so far."""
+        if "code_revision" not in self.manifest:  # written before runs recorded it: nothing to compare with
+            return
+        now = code_revision()
+        before = [self.manifest["code_revision"], *self.manifest.get("resumed_with_revisions", [])][-1]
+        if now != before:
+            logger.warning(f"{self.run_dir}: resuming with the code at {now or 'an installed copy'}; the run so far "
+                           f"ran {before or 'an installed copy'}")
+            self.manifest.setdefault("resumed_with_revisions", []).append(now)
 
     # --- the run --------------------------------------------------------------------------------
 

@@ -70,14 +70,15 @@ def package_versions() -> dict[str, str]:
 
 def code_revision() -> str | None:
     """The git commit of the checkout this process imports uav_marl from, with "+dirty" when its
-    tracked files differ from that commit; None for an installed copy (no checkout around it)."""
+    tracked files differ from that commit; None where that cannot be told (an installed copy, no git)."""
     root = Path(uav_marl.__file__).resolve().parents[1]
     if not (root / ".git").exists():
         return None
     try:
         def git(*args: str) -> str:
-            return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, check=True,
-                                  timeout=30).stdout.strip()
+            # --no-optional-locks: no index refresh, so runs starting side by side never contend for it
+            return subprocess.run(["git", "--no-optional-locks", "-C", str(root), *args], capture_output=True,
+                                  text=True, check=True, timeout=30).stdout.strip()
 
         commit, changes = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.SubprocessError):
@@ -235,8 +236,8 @@ class Trainer:
         now = code_revision()
         before = [self.manifest["code_revision"], *self.manifest.get("resumed_with_revisions", [])][-1]
         if now != before:
-            logger.warning(f"{self.run_dir}: resuming with the code at {now or 'an installed copy'}; the run so far "
-                           f"ran {before or 'an installed copy'}")
+            logger.warning(f"{self.run_dir}: resuming with the code at {now or 'code it cannot identify'}; "
+                           f"the run so far ran {before or 'code it could not identify'}")
             self.manifest.setdefault("resumed_with_revisions", []).append(now)
 
     # --- the run --------------------------------------------------------------------------------

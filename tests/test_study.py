@@ -23,6 +23,7 @@ import yaml
 from uav_marl.bench.time_to_target import first_reaching
 from uav_marl.config import ConfigError
 from uav_marl.study import stats
+from uav_marl.study.report import code_note, code_revisions
 from uav_marl.study.spec import STUDY_PRESETS, load_spec, spec_from_dict
 from uav_marl.train.config import train_config_to_dict
 from uav_marl.train.rundir import RunDir
@@ -156,6 +157,15 @@ def test_rliable_aggregates_match_hand_computations():
     assert curves.shape == (3, 2) and curves[0] == pytest.approx([hand_iqm(x), hand_iqm(x) + 1])
 
 
+def test_the_report_names_the_code_each_trial_ran():
+    assert code_revisions({}) == "not recorded"
+    assert code_revisions({"code_revision": "abc", "resumed_with_revisions": ["def+dirty"]}) == "abc then def+dirty"
+    assert code_revisions({"code_revision": None}) == "unidentified"
+    assert code_note({"a/seed_0": "abc", "a/seed_1": "abc"}).startswith("Code: every trial ran abc ")
+    mixed = code_note({"a/seed_0": "abc", "a/seed_1": "abc", "b/seed_0": "not recorded"})
+    assert "2 different code revisions" in mixed and "abc: a/seed_0, a/seed_1" in mixed
+
+
 def test_time_to_target_is_the_first_point_where_every_scenario_reaches_it():
     points = np.array([10.0, 20.0, 30.0, 40.0])
     values = np.array([[1.0, 5.0], [9.0, 5.0], [9.0, 9.0], [1.0, 1.0]])
@@ -202,6 +212,7 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
         assert (report / f"{name}.png").stat().st_size > 1000
     text = (report / "report.md").read_text()
     assert "probability of improvement" in text.lower() and "paper's claims" in text
+    assert "Code: every trial ran " in text
     # The cached final evaluation is reused for the same K.
     info = json.loads((RunDir(trial.run_dir(study)).final_eval_dir / "info.json").read_text())
     assert info["episodes"] == 2

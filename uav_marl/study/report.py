@@ -71,6 +71,8 @@ class StudyData:
     missing: list[str] = field(default_factory=list)
     reused: dict[str, str] = field(default_factory=dict)
     """{trial key: source run directory} of the trials `--reuse` copied in (engine.json)."""
+    code: dict[str, str] = field(default_factory=dict)
+    """{trial key: the code revisions it ran, "not recorded" for runs older than the record}."""
 
     @property
     def arms(self) -> list[str]:
@@ -92,7 +94,7 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ConfigError(f"--episodes: got {episodes!r}; allowed: an integer of at least 1")
     spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
-    scores, curves, sweeps, budgets, tails, missing = [], [], [], [], [], []
+    scores, curves, sweeps, budgets, tails, missing, code = [], [], [], [], [], [], {}
     for trial in tqdm(spec.trials(), desc="final evaluation", unit="trial", disable=not progress):
         run = RunDir(trial.run_dir(study_dir))
         if not run.finished():
@@ -113,6 +115,7 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         budgets.append({**key, "episodes": info["train_episodes"], "env_steps": info["env_steps"],
                         "gradient_steps": info["gradient_steps"], "wall_seconds": info["wall_seconds"]})
         tails.append({**key, **_train_tail(run.train_metrics())})
+        code[trial.key] = code_revisions(run.manifest())
     if not scores:
         raise RuntimeError(f"{study_dir}: no trial has finished yet ({len(missing)} missing); "
                            f"continue it with `uav-marl study resume {study_dir}`")
@@ -121,7 +124,29 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         ["arm", "seed", "episode", "env_steps", "wall_seconds", "scenario", "r_fair", "reward"]]
     return StudyData(spec, study_dir, pd.DataFrame(scores), curves_frame,
                      pd.concat(sweeps, ignore_index=True)[["arm", "seed", "wind_speed", "r_fair"]],
-                     pd.DataFrame(budgets).sort_values(order), pd.DataFrame(tails), missing, reused_trials(study_dir))
+                     pd.DataFrame(budgets).sort_values(order), pd.DataFrame(tails), missing, reused_trials(study_dir),
+                     code)
+
+
+def code_revisions(manifest: dict) -> str:
+    """The code revisions a run ran (its start's, then any other a resume ran), as one string."""
+    if "code_revision" not in manifest:
+        return "not recorded"
+    revisions = [manifest["code_revision"], *manifest.get("resumed_with_revisions", [])]
+    return " then ".join(revision or "unidentified" for revision in revisions)
+
+
+def code_note(code: dict[str, str]) -> str:
+    """One line on the code the trials ran: the one revision, or each trial's when they differ."""
+    distinct = sorted(set(code.values()))
+    if not distinct:
+        return ""
+    if len(distinct) == 1:
+        return f"Code: every trial ran {distinct[0]} (the run manifests' `code_revision`)."
+    by_revision = {revision: [t for t, r in code.items() if r == revision] for revision in distinct}
+    return (f"**Code: the trials ran {len(distinct)} different code revisions** (the run manifests' "
+            "`code_revision`; \"+dirty\" means edited tracked files): "
+            + "; ".join(f"{revision}: {', '.join(trials)}" for revision, trials in by_revision.items()) + ".")
 
 
 # --- references --------------------------------------------------------------------------------
@@ -600,7 +625,7 @@ def _markdown(data: StudyData, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         f"{', '.join(map(str, spec.seeds))}) on the `{spec.train_preset}` training preset (every arm's resolved "
         f"config is its trials' `config.yaml`). Machine: {machine_line()}; study wall-clock "
         f"{study_wall_clock(data):.0f} min, trials {os.cpu_count()} at a time, one CPU and one torch thread each.",
-        "", *([reuse_note, ""] if reuse_note else []),
+        "", *([reuse_note, ""] if reuse_note else []), *([code_note(data.code), ""] if data.code else []),
         f"Final evaluation: each trial's final model, {episodes} episodes per scenario on the fixed evaluation "
         f"seed ({EVAL_SEED}), deterministic actions; a trial's score per scenario is its mean R_fair. Intervals "
         f"are 95% stratified-bootstrap intervals (rliable, {stats.REPS} replications) over seeds; IQM is the "

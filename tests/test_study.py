@@ -23,7 +23,7 @@ import yaml
 from uav_marl.bench.time_to_target import first_reaching
 from uav_marl.config import ConfigError
 from uav_marl.study import stats
-from uav_marl.study.report import code_note, code_revisions
+from uav_marl.study.report import code_note, code_summary
 from uav_marl.study.spec import STUDY_PRESETS, load_spec, spec_from_dict
 from uav_marl.train.config import train_config_to_dict
 from uav_marl.train.rundir import RunDir
@@ -158,9 +158,9 @@ def test_rliable_aggregates_match_hand_computations():
 
 
 def test_the_report_names_the_code_each_trial_ran():
-    assert code_revisions({}) == "not recorded"
-    assert code_revisions({"code_revision": "abc", "resumed_with_revisions": ["def+dirty"]}) == "abc then def+dirty"
-    assert code_revisions({"code_revision": None}) == "unidentified"
+    assert code_summary({}) == "not recorded"
+    assert code_summary({"code_revision": "abc", "resumed_with_revisions": ["def+dirty"]}) == "abc then def+dirty"
+    assert code_summary({"code_revision": None}) == "unidentified"
     assert code_note({"a/seed_0": "abc", "a/seed_1": "abc"}).startswith("Code: every trial ran abc ")
     mixed = code_note({"a/seed_0": "abc", "a/seed_1": "abc", "b/seed_0": "not recorded"})
     assert "2 different code revisions" in mixed and "abc: a/seed_0, a/seed_1" in mixed

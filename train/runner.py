@@ -86,6 +86,14 @@ def code_revision() -> str | None:
     return commit + ("+dirty" if changes else "")
 
 
+def code_revisions(manifest: Mapping[str, Any]) -> list[str | None] | None:
+    """The code revisions a run ran: its start's, then each other one a resume ran; None for a run
+    whose manifest predates the record."""
+    if "code_revision" not in manifest:
+        return None
+    return [manifest["code_revision"], *manifest.get("resumed_with_revisions", [])]
+
+
 class EpisodeRecorder(BaseCallback):
     """Collects a row per finished training episode (one per world) and drives the progress bar."""
 
@@ -231,10 +239,10 @@ class Trainer:
 
     def _note_code_revision(self) -> None:
         """Record (with the next checkpoint) and warn when this resume runs other code than the run so far."""
-        if "code_revision" not in self.manifest:  # written before runs recorded it: nothing to compare with
+        seen = code_revisions(self.manifest)
+        if seen is None:  # written before runs recorded it: nothing to compare with
             return
-        now = code_revision()
-        before = [self.manifest["code_revision"], *self.manifest.get("resumed_with_revisions", [])][-1]
+        now, before = code_revision(), seen[-1]
         if now != before:
             logger.warning(f"{self.run_dir}: resuming with the code at {now or 'code it cannot identify'}; "
                            f"the run so far ran {before or 'code it could not identify'}")

@@ -44,6 +44,7 @@ from uav_marl.study.spec import StudySpec, read_spec_file, spec_from_dict
 from uav_marl.tables import markdown_table
 from uav_marl.train.config import make_train_config
 from uav_marl.train.rundir import RunDir
+from uav_marl.train.runner import code_revisions
 
 TARGET_FRACTION = 0.95
 """Time-to-target: the first evaluation at which R_fair reaches this share of hover_oracle's on
@@ -115,7 +116,7 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         budgets.append({**key, "episodes": info["train_episodes"], "env_steps": info["env_steps"],
                         "gradient_steps": info["gradient_steps"], "wall_seconds": info["wall_seconds"]})
         tails.append({**key, **_train_tail(run.train_metrics())})
-        code[trial.key] = code_revisions(run.manifest())
+        code[trial.key] = code_summary(run.manifest())
     if not scores:
         raise RuntimeError(f"{study_dir}: no trial has finished yet ({len(missing)} missing); "
                            f"continue it with `uav-marl study resume {study_dir}`")
@@ -128,19 +129,17 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
                      code)
 
 
-def code_revisions(manifest: dict) -> str:
-    """The code revisions a run ran (its start's, then any other a resume ran), as one string."""
-    if "code_revision" not in manifest:
+def code_summary(manifest: dict) -> str:
+    """The code revisions a run ran (`code_revisions`), as one string."""
+    revisions = code_revisions(manifest)
+    if revisions is None:
         return "not recorded"
-    revisions = [manifest["code_revision"], *manifest.get("resumed_with_revisions", [])]
     return " then ".join(revision or "unidentified" for revision in revisions)
 
 
 def code_note(code: dict[str, str]) -> str:
     """One line on the code the trials ran: the one revision, or each trial's when they differ."""
     distinct = sorted(set(code.values()))
-    if not distinct:
-        return ""
     if len(distinct) == 1:
         return f"Code: every trial ran {distinct[0]} (the run manifests' `code_revision`)."
     by_revision = {revision: [t for t, r in code.items() if r == revision] for revision in distinct}

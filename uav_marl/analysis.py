@@ -52,7 +52,7 @@ def at_edge(positions: np.ndarray, config: EnvConfig) -> np.ndarray:
 def per_step(trajectory: Trajectory, config: EnvConfig) -> pd.DataFrame:
     """One row per (step, UAV): distance to its hotspot, its UEs' SINR and rate, AoA spread,
     wind speed, drift, the commanded heading and step length, and whether it is at the area's
-    edge (a trained policy may park a UAV against the boundary, which holds it against the wind)."""
+    edge (a trained policy may park a UAV there: it stays on the boundary whatever the wind does across it)."""
     moves = commanded_moves(trajectory, config)  # (T, D, 2)
     steps, n_uavs = moves.shape[:2]
     distance = norm2d(trajectory.uav_position - trajectory.hotspot_centre)

@@ -235,6 +235,12 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     run_cli("study", "report", str(second), "--episodes", "2")
     text = (second / "report" / "report.md").read_text()
     assert "td3_bf16" in text and "Copied from another study with `--reuse`" in text
+    # Several sources: every trial is found, the first source given wins a config both hold.
+    third = tmp_path / "third"
+    run_cli("study", "run", str(grown), "--out", str(third), "--reuse", str(study), str(second))
+    reused = json.loads((third / "engine.json").read_text())["reused"]
+    assert reused == {f"{arm}/seed_{k}": str((origin / "trials" / arm / f"seed_{k}").resolve())
+                      for arm, origin in (("td3", study), ("td3_bf16", second)) for k in (0, 1)}
 
 
 def _free_port() -> int:
@@ -379,7 +385,9 @@ def test_reuse_mistakes_are_one_line_errors(tmp_path, capsys):
     cases = [([str(spec_file), "--out", str(tmp_path / "a"), "--reuse", str(tmp_path)], "not a study directory"),
              ([str(spec_file), "--out", str(started), "--reuse", str(started)], "applies when a study starts"),
              ([str(spec_file), "--out", str(tmp_path / "b"), "--reuse", str(tmp_path / "b")], "not a study directory"),
-             ([str(spec_file), "--out", str(never), "--reuse", str(never)], "another study's directory")]
+             ([str(spec_file), "--out", str(never), "--reuse", str(never)], "another study's directory"),
+             ([str(spec_file), "--out", str(tmp_path / "c"), "--reuse", str(never), str(tmp_path)],
+              f"--reuse {tmp_path}: not a study directory")]
     for args, message in cases:
         assert main(["study", "run", *args]) == 2
         err = capsys.readouterr().err.strip()

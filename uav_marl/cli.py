@@ -466,9 +466,9 @@ class StudyRunCommand:
     """Tune storage every node sees (shared path or bucket URI); required with --address."""
     max_concurrent: int | None = None
     """Trials at once (default: the CPU count)."""
-    reuse: Path | None = None
-    """Another study directory: its finished trials with the same config as a trial here are copied, not
-    retrained (e.g. a new arm beside an existing study's baseline)."""
+    reuse: tuple[Path, ...] = ()
+    """Other study directories (the first wins where several hold a config): their finished trials with the
+    same config as a trial here are copied, not retrained (e.g. a new arm beside an existing study's baseline)."""
 
 
 @dataclass

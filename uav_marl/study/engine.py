@@ -27,6 +27,7 @@ import os
 import shutil
 import tempfile
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -222,7 +223,7 @@ def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool, conn
 
 def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None = None, address: str | None = None,
               storage: str | None = None, max_concurrent: int | None = None, progress: bool = True,
-              reuse: str | os.PathLike | None = None) -> Path:
+              reuse: str | os.PathLike | Sequence[str | os.PathLike] = ()) -> Path:
     """Run every trial of `spec` into `out` (default ``studies/<name>``); returns the study directory.
 
     Args:
@@ -234,17 +235,20 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
             needs storage that every node sees. The study directory must then be shared too.
         max_concurrent: trials at once (default: the CPU count here, or the cluster's CPUs).
         progress: show the study's progress bar.
-        reuse: another study directory: each of its finished, evaluated trials whose config equals
-            one of this study's trials is copied instead of trained again (the Trainer is
-            deterministic, so the copy is what this code's training would give if the other
-            study ran the same code; its wall-clock is the other study's). Only when the study
-            starts; engine.json lists the copies and the report marks them.
+        reuse: other study directories (one, or several in order of preference): each of their
+            finished, evaluated trials whose config equals one of this study's trials is copied
+            instead of trained again (the Trainer is deterministic, so the copy is what this code's
+            training would give if the other study ran the same code; its wall-clock is the other
+            study's). Only when the study starts; engine.json lists the copies and the report marks
+            them.
     """
     require_study_extra()
     spec = spec if isinstance(spec, StudySpec) else load_spec(spec)
-    source = Path(reuse).resolve() if reuse is not None else None
-    if source is not None and not (source / "study.yaml").is_file():
-        raise ConfigError(f"--reuse {reuse}: not a study directory (no study.yaml)")
+    given = [reuse] if isinstance(reuse, str | os.PathLike) else list(reuse)
+    sources = [Path(r).resolve() for r in given]
+    for name, source in zip(given, sources, strict=True):
+        if not (source / "study.yaml").is_file():
+            raise ConfigError(f"--reuse {name}: not a study directory (no study.yaml)")
     study_dir = Path(out or Path("studies") / spec.name).resolve()
     if address and not storage:
         raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
@@ -254,11 +258,11 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         if stored.to_dict() != spec.to_dict():
             raise FileExistsError(f"{study_dir} holds another study ('{stored.name}'); choose another --out, or "
                                   f"continue that one with `uav-marl study resume {study_dir}`")
-        if source is not None:
+        if sources:
             raise ConfigError(f"--reuse applies when a study starts; {study_dir} has started (resume it "
                               "without --reuse)")
         return resume_study(study_dir, max_concurrent=max_concurrent, progress=progress, address=address)
-    if source == study_dir:
+    if study_dir in sources:
         raise ConfigError("--reuse: give another study's directory than --out")
     if (study_dir / "study.yaml").exists():
         raise FileExistsError(f"{study_dir} holds a study that never started; remove it or choose another --out")
@@ -267,7 +271,7 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
     study_dir.mkdir(parents=True, exist_ok=True)
     lock = study_lock(study_dir)
     try:
-        return _start(spec, study_dir, storage, address, max_concurrent, progress, source)
+        return _start(spec, study_dir, storage, address, max_concurrent, progress, sources)
     finally:
         lock.release()
 
@@ -320,12 +324,14 @@ def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) ->
 
 
 def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str | None,
-           max_concurrent: int | None, progress: bool, source: Path | None) -> Path:
-    finished = finished_trials_by_config(source) if source is not None else {}
+           max_concurrent: int | None, progress: bool, sources: Sequence[Path]) -> Path:
+    finished: dict[str, Path] = {}
+    for source in reversed(sources):  # the first source given wins a config that several hold
+        finished |= finished_trials_by_config(source)
     write_mapping(spec.to_dict(), study_dir / "study.yaml")
     reused = reuse_trials(spec, study_dir, finished)
-    if source is not None:
-        logger.info(f"reused {len(reused)} of {len(spec.trials())} trials from {source}")
+    if sources:
+        logger.info(f"reused {len(reused)} of {len(spec.trials())} trials from {', '.join(map(str, sources))}")
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency)

@@ -4,6 +4,7 @@ head with --address, and the statistics against hand computations."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
@@ -222,7 +223,9 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
         compare=[["td3_bf16", "td3"]]))
     second = tmp_path / "second"
     run_cli("study", "run", str(grown), "--out", str(second), "--max-concurrent", "2", "--reuse", str(study))
-    reused = json.loads((second / "engine.json").read_text())["reused"]
+    engine = json.loads((second / "engine.json").read_text())
+    assert set(engine["trial_configs"]) == {f"{arm}/seed_{k}" for arm in ("td3", "td3_bf16") for k in (0, 1)}
+    reused = engine["reused"]
     assert reused == {f"td3/seed_{k}": str((study / "trials" / "td3" / f"seed_{k}").resolve()) for k in (0, 1)}
     for k in (0, 1):
         copy, origin = RunDir(second / "trials" / "td3" / f"seed_{k}"), RunDir(study / "trials" / "td3" / f"seed_{k}")
@@ -392,6 +395,30 @@ def test_reuse_mistakes_are_one_line_errors(tmp_path, capsys):
         assert main(["study", "run", *args]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_a_study_resumes_with_the_configs_it_started_with(tmp_path, caplog):
+    from uav_marl.study.engine import started_trials
+    from uav_marl.train.config import save_train_config
+
+    spec = spec_from_dict(tiny_spec())
+    trials = spec.trials()
+    first = trials[0]
+    # As if the preset had changed since the start: engine.json holds another config for one trial.
+    then = dataclasses.replace(first.config, td3=dataclasses.replace(first.config.td3, learning_rate=0.5))
+    engine = {"trial_configs": {t.key: train_config_to_dict(then if t is first else t.config) for t in trials}}
+    with caplog.at_level("WARNING", logger="uav_marl.study.engine"):
+        started = started_trials(spec, tmp_path, engine)
+    assert started[0].config == then and started[1:] == trials[1:] and first.key in caplog.text
+    # A study from before engine.json kept them: a trial run with another config is refused.
+    run_dir = first.run_dir(tmp_path)
+    run_dir.mkdir(parents=True)
+    save_train_config(then, run_dir / "config.yaml")
+    (run_dir / "manifest.json").write_text("{}")
+    with pytest.raises(ConfigError, match="another config than"):
+        started_trials(spec, tmp_path, {})
+    save_train_config(first.config, run_dir / "config.yaml")
+    assert started_trials(spec, tmp_path, {}) == trials
 
 
 def test_a_bad_spec_file_fails_before_anything_starts(tmp_path, capsys):

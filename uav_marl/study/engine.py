@@ -19,6 +19,7 @@ Study directory::
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib.util
 import json
@@ -36,7 +37,7 @@ from tqdm import tqdm
 
 from uav_marl.config import ConfigError, atomic_write_text, write_mapping
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation, info_file
-from uav_marl.study.spec import StudySpec, load_spec, read_spec_file, spec_from_dict
+from uav_marl.study.spec import StudySpec, Trial, load_spec, read_spec_file, spec_from_dict
 from uav_marl.train.config import config_digest, train_config_from_dict, train_config_to_dict
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
@@ -177,10 +178,37 @@ def _trial_dirname(trial: Any) -> str:
     return f"{params['arm']}-seed_{params['seed']}"
 
 
-def _param_space(spec: StudySpec, study_dir: Path) -> dict[str, Any]:
+def _param_space(trials: list[Trial], study_dir: Path) -> dict[str, Any]:
     grid = [{"arm": t.arm, "seed": t.seed, "run_dir": str(t.run_dir(study_dir).resolve()),
-             "config": train_config_to_dict(t.config)} for t in spec.trials()]
+             "config": train_config_to_dict(t.config)} for t in trials]
     return {"trial": tune.grid_search(grid)}
+
+
+def started_trials(spec: StudySpec, study_dir: Path, engine: dict[str, Any]) -> list[Trial]:
+    """The study's trials with the configs it started with.
+
+    study.yaml names a training preset, so resolving it again after a preset changed would give
+    the trials not yet started another config than their finished siblings. The configs resolved
+    at the start are in engine.json (``trial_configs``) and win; a study from before they were
+    kept is resolved again, and refused if a trial it already ran has another config than that.
+    """
+    trials = spec.trials()
+    stored = engine.get("trial_configs")
+    if stored is not None:
+        started = [dataclasses.replace(t, config=train_config_from_dict(stored[t.key])) for t in trials]
+        changed = [t.key for t, s in zip(trials, started, strict=True) if t.config != s.config]
+        if changed:
+            logger.warning(f"{study_dir}: the spec now resolves to other configs for {', '.join(changed)} "
+                           "(a preset changed); resuming with the configs the study started with")
+        return started
+    for trial in trials:
+        run = RunDir(trial.run_dir(study_dir))
+        if run.is_run() and config_digest(run.config()) != config_digest(trial.config):
+            raise ConfigError(f"{run.path}: was trained with another config than {study_dir}/study.yaml resolves "
+                              "to now (a preset changed since the study started); resume it with the code it "
+                              "started with (manifest.json's code_revision), or start a new study with --reuse "
+                              "of this one")
+    return trials
 
 
 def study_trial(params: dict[str, Any]) -> None:
@@ -204,8 +232,7 @@ def study_lock(study_dir: Path) -> FileLock:
     return lock
 
 
-def _run(spec: StudySpec, study_dir: Path, tuner: Any, show_progress: bool, connected: bool) -> Path:
-    trials = spec.trials()
+def _run(trials: list[Trial], study_dir: Path, tuner: Any, show_progress: bool, connected: bool) -> Path:
     try:
         if show_progress:
             with StudyProgress([t.run_dir(study_dir) for t in trials], [t.config.run.episodes for t in trials]):
@@ -335,12 +362,13 @@ def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str |
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency)
+    trials = spec.trials()
     atomic_write_text(study_dir / "engine.json", json.dumps(
-        {"storage": storage_path, "experiment": EXPERIMENT, "address": address, "reused": reused},
-        indent=2) + "\n")
-    tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
+        {"storage": storage_path, "experiment": EXPERIMENT, "address": address, "reused": reused,
+         "trial_configs": {t.key: train_config_to_dict(t.config) for t in trials}}, indent=2) + "\n")
+    tuner = tune.Tuner(_trainable(), param_space=_param_space(trials, study_dir),
                        **_tuner_args(storage_path, EXPERIMENT, concurrency))
-    return _run(spec, study_dir, tuner, progress, connected)
+    return _run(trials, study_dir, tuner, progress, connected)
 
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,
@@ -364,13 +392,14 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
 def _resume(study_dir: Path, max_concurrent: int | None, progress: bool, address: str | None) -> Path:
     engine = json.loads((study_dir / "engine.json").read_text())
     spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
+    trials = started_trials(spec, study_dir, engine)
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address or engine.get("address"), concurrency)
     path = f"{engine['storage'].rstrip('/')}/{engine['experiment']}"
     if tune.Tuner.can_restore(path):
         tuner = tune.Tuner.restore(path, _trainable(), resume_unfinished=True, resume_errored=True,
-                                   param_space=_param_space(spec, study_dir))
+                                   param_space=_param_space(trials, study_dir))
     else:  # interrupted before Tune saved its first experiment state
-        tuner = tune.Tuner(_trainable(), param_space=_param_space(spec, study_dir),
+        tuner = tune.Tuner(_trainable(), param_space=_param_space(trials, study_dir),
                            **_tuner_args(engine["storage"], engine["experiment"], concurrency))
-    return _run(spec, study_dir, tuner, progress, connected)
+    return _run(trials, study_dir, tuner, progress, connected)

@@ -55,9 +55,11 @@ def test_td3_update_benchmark_times_every_path(tmp_path):
 
 def test_run_settings_name_what_differs_from_the_preset():
     quick = make_train_config("quick", run__algo="td3")
-    assert run_settings(quick) == "8 worlds, 3x256, UTD 0.25, batch 256, actions cartesian, reward sigmoid"
+    assert run_settings(quick) == ("8 worlds, 3x256, UTD 0.25, batch 256, actions cartesian, reward sigmoid, "
+                                   "aoa_follow warm-up")
     varied = make_train_config("quick", run__algo="td3", td3__n_step_returns=3, env__reward__slope=0.1,
-                               env__reward__midpoint=10.0, env__uavs__action_mapping="disc")
+                               env__reward__midpoint=10.0, env__uavs__action_mapping="disc",
+                               td3__warmup_policy="uniform")
     assert run_settings(varied).endswith("actions disc, reward sigmoid (slope 0.1, midpoint 10), 3-step returns")
     assert "n_steps 256, batch 512" in run_settings(make_train_config("quick", run__algo="ppo"))
     assert run_settings(make_train_config("quick", run__torch_threads=2)).endswith(", 2 torch threads")

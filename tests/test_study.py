@@ -353,10 +353,16 @@ def test_train_config_round_trip_of_every_comparison_arm():
     comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}
     assert precision["td3_centralized"] == comparison["td3_centralized"]
     assert precision["td3_centralized_bf16"].td3.precision == "bf16"
+    # The candidate studies' baseline is the quick preset as it was (uniform warm-up), so they stay
+    # reproducible; the second one's aoa_follow arm is today's quick preset, comparison's arm.
+    uniform = dataclasses.replace(comparison["td3_centralized"], td3=dataclasses.replace(
+        comparison["td3_centralized"].td3, warmup_policy="uniform"))
+    candidates = {}
     for spec in ("td3_quick_candidates.yaml", "td3_quick_candidates_2.yaml"):
         candidates = {t.arm: t.config for t in load_spec(Path(__file__).parents[1] / "examples" / "study_specs" /
                                                          spec).trials() if t.seed == 0}
-        assert candidates["td3_centralized"] == comparison["td3_centralized"]
+        assert candidates["td3_centralized"] == uniform
+    assert candidates["td3_aoa_warmup"] == comparison["td3_centralized"]
 
 
 @pytest.mark.parametrize(("args", "message"), [

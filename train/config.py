@@ -73,7 +73,7 @@ class TD3Config(Section):
     exploration_decay_fraction: float = bounded(0.5, gt=0.0, le=1.0)
     """Share of the training steps over which the noise decays (then it stays at the end value)."""
     warmup_steps: int = bounded(10_000, ge=0, le=100_000_000)
-    """Transitions of uniform random actions before learning starts (N_warm)."""
+    """Transitions of warm-up actions (warmup_policy) before learning starts (N_warm)."""
     warmup_policy: Literal["uniform", "aoa_follow"] = "uniform"
     """What acts during the warm-up: SB3's uniform random actions (the paper), or the aoa_follow
     controller on the agents' own observations plus Gaussian noise of std warmup_noise."""
@@ -206,8 +206,10 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "quick": {
         "run": {"num_worlds": 8, "episodes": 960, "eval_every_episodes": 80, "eval_episodes": 2,
                 "checkpoint_every_episodes": 160},
+        # The warm-up fills the buffer with aoa_follow's noisy actions instead of uniform ones: better
+        # final R_fair over 5 seeds (results/td3_quick_candidates_2, README Results).
         "td3": {"buffer_size": 250_000, "warmup_steps": 8_192, "update_to_data": 0.25,
-                "exploration_decay_fraction": 0.6},
+                "exploration_decay_fraction": 0.6, "warmup_policy": "aoa_follow"},
         "ppo": {"n_steps": 256, "batch_size": 512},
         # The paper's polar heading mapping puts its +-180 deg seam where a tanh actor saturates;
         # on this budget centralized TD3 then parks UAVs on the west edge (see README, Model).

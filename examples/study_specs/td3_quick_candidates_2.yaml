@@ -5,7 +5,9 @@
 # alone did nothing (P = 0.46). This round measures the changes a preset could adopt on any CPU:
 # the disc mapping with the gentler sigmoid (slope 0.1, midpoint 10) alone, the aoa_follow
 # warm-up (td3.warmup_policy, noise 0.3) alone, and both. td3_centralized is the quick preset
-# itself (comparison's arm, so `--reuse ~/studies/comparison` copies it).
+# as it was then, with the uniform warm-up (the first comparison study's arm, so `--reuse
+# ~/studies/comparison` copies it). The quick preset adopted the aoa_follow warm-up on this
+# study's result: td3_aoa_warmup is today's quick preset.
 # Decision rule, fixed before the results: `quick` adopts an arm when its final R_fair beats the
 # quick preset with P(arm > quick)'s 95% interval above 0.5, or when it reaches the time-to-target
 # on at least 3 of the 5 seeds (the quick preset: 0/5) with a final R_fair interval overlapping or
@@ -17,6 +19,7 @@ train_preset: quick
 seeds: [0, 1, 2, 3, 4]
 overrides:
   run: {algo: td3, mode: centralized}
+  td3: {warmup_policy: uniform}  # the quick preset as it was then (it now has the aoa_follow warm-up)
 arms:
   td3_centralized: {}
   td3_disc_gentle:

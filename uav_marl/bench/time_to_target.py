@@ -110,6 +110,8 @@ def run_settings(config: TrainConfig) -> str:
         settings += f" (slope {reward.slope:g}, midpoint {reward.midpoint:g})"
     if config.run.algo == "td3" and td3.n_step_returns > 1:
         settings += f", {td3.n_step_returns}-step returns"
+    if config.run.algo == "td3" and td3.warmup_policy != "uniform":
+        settings += f", {td3.warmup_policy} warm-up"
     if config.run.torch_threads > 1:
         settings += f", {config.run.torch_threads} torch threads"
     return settings

@@ -403,6 +403,21 @@ def test_reuse_mistakes_are_one_line_errors(tmp_path, capsys):
         assert message in err and len(err.splitlines()) == 1, err
 
 
+def test_training_digest_ignores_only_the_sections_the_algorithm_never_reads():
+    from uav_marl.train.config import make_train_config, training_digest
+
+    ppo = make_train_config("smoke", run__algo="ppo")
+    td3 = make_train_config("smoke", run__algo="td3")
+    assert training_digest(make_train_config("smoke", run__algo="ppo", td3__warmup_policy="aoa_follow")) == \
+        training_digest(ppo)
+    assert training_digest(make_train_config("smoke", run__algo="td3", ppo__n_epochs=7)) == training_digest(td3)
+    assert training_digest(make_train_config("smoke", run__algo="td3", td3__warmup_policy="aoa_follow")) != \
+        training_digest(td3)
+    assert training_digest(make_train_config("smoke", run__algo="ppo", env__reward__slope=0.1)) != \
+        training_digest(ppo)
+    assert training_digest(ppo) != training_digest(td3)
+
+
 def test_a_study_resumes_with_the_configs_it_started_with(tmp_path, caplog):
     from uav_marl.study.engine import started_trials
     from uav_marl.train.config import save_train_config

@@ -397,6 +397,17 @@ def config_digest(config: TrainConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def training_digest(config: TrainConfig) -> str:
+    """SHA-256 of what training reads: the config without the hyperparameter sections of the
+    algorithms it does not run (a PPO run never reads ``td3.*``). Runs with equal training digests
+    train the same; `config_digest` tells configs apart."""
+    data = train_config_to_dict(config)
+    for field in dataclasses.fields(config):
+        if field.name not in ("run", "env", config.run.algo):
+            del data[field.name]
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
 def config_differences(first: TrainConfig, second: TrainConfig) -> list[str]:
     """The dotted names of the fields in which two configs differ."""
     a, b = flat_config(first), flat_config(second)

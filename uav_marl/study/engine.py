@@ -38,7 +38,7 @@ from tqdm import tqdm
 from uav_marl.config import ConfigError, atomic_write_text, write_mapping
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation, info_file
 from uav_marl.study.spec import StudySpec, Trial, load_spec, read_spec_file, spec_from_dict
-from uav_marl.train.config import config_digest, train_config_from_dict, train_config_to_dict
+from uav_marl.train.config import train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
 
@@ -196,14 +196,15 @@ def started_trials(spec: StudySpec, study_dir: Path, engine: dict[str, Any]) -> 
     stored = engine.get("trial_configs")
     if stored is not None:
         started = [dataclasses.replace(t, config=train_config_from_dict(stored[t.key])) for t in trials]
-        changed = [t.key for t, s in zip(trials, started, strict=True) if t.config != s.config]
+        changed = [t.key for t, s in zip(trials, started, strict=True)
+                   if training_digest(t.config) != training_digest(s.config)]
         if changed:
             logger.warning(f"{study_dir}: the spec now resolves to other configs for {', '.join(changed)} "
                            "(a preset changed); resuming with the configs the study started with")
         return started
     for trial in trials:
         run = RunDir(trial.run_dir(study_dir))
-        if run.is_run() and config_digest(run.config()) != config_digest(trial.config):
+        if run.is_run() and training_digest(run.config()) != training_digest(trial.config):
             raise ConfigError(f"{run.path}: was trained with another config than {study_dir}/study.yaml resolves "
                               "to now (a preset changed since the study started); resume it with the code it "
                               "started with (manifest.json's code_revision), or start a new study with --reuse "
@@ -263,7 +264,8 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         max_concurrent: trials at once (default: the CPU count here, or the cluster's CPUs).
         progress: show the study's progress bar.
         reuse: other study directories (one, or several in order of preference): each of their
-            finished, evaluated trials whose config equals one of this study's trials is copied
+            finished, evaluated trials whose config trains the same as one of this study's trials
+            (`training_digest`: equal but for the other algorithms' sections) is copied
             instead of trained again (the Trainer is deterministic, so the copy is what this code's
             training would give if the other study ran the same code; its wall-clock is the other
             study's). Only when the study starts; engine.json lists the copies and the report marks
@@ -304,14 +306,14 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
 
 
 def finished_trials_by_config(source: Path) -> dict[str, Path]:
-    """{config digest: run directory} of `source`'s finished, evaluated trials; a trial whose
+    """{training digest: run directory} of `source`'s finished, evaluated trials; a trial whose
     config this code cannot read (another version's fields) is skipped with a warning."""
     finished: dict[str, Path] = {}
     for run_dir in sorted((source / "trials").glob("*/seed_*")):
         run = RunDir(run_dir)
         try:
             if run.is_run() and run.finished() and info_file(run).exists():
-                finished.setdefault(config_digest(run.config()), run_dir)
+                finished.setdefault(training_digest(run.config()), run_dir)
         except (ConfigError, OSError, ValueError) as err:
             logger.warning(f"--reuse: skipping {run_dir} ({str(err).splitlines()[0]})")
     return finished
@@ -338,7 +340,7 @@ def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) ->
     """
     copies = {}
     for trial in spec.trials():
-        origin = finished.get(config_digest(trial.config))
+        origin = finished.get(training_digest(trial.config))
         if origin is None:
             continue
         target = trial.run_dir(study_dir)

@@ -119,6 +119,8 @@ def test_cli_evaluate_and_report_write_every_figure_and_the_table(tmp_path, smok
     assert "~22 / ~0.65" in table and "~16 / -" in table
     report = (report_dir / "report.md").read_text()
     assert "![fig2_training.png](fig2_training.png)" in report
+    lines = {line.split("`")[1]: line for line in report.splitlines() if line.startswith("Run `")}
+    assert "seed 0, warm-up 32 transitions of uniform actions," in lines["td3"] and "warm-up" not in lines["ppo"]
 
 
 def test_cli_refuses_bad_input_clearly(tmp_path, capsys):

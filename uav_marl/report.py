@@ -287,10 +287,12 @@ def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.P
     for run, run_config in run_configs.items():
         curves.setdefault(_label(run_config, modes), []).append({"train": run.train_metrics(),
                                                                  "eval": run.eval_metrics()})
-        env = run_config.env
+        env, td3 = run_config.env, run_config.td3
+        warmup = (f", warm-up {td3.warmup_steps} transitions of {td3.warmup_policy} actions"
+                  if run_config.run.algo == "td3" else "")
         notes.append(f"Run `{labels[run]}` ({run.name}): {run_config.run.algo.upper()} {run_config.run.mode}, "
                      f"{run_config.run.episodes} episodes of {env.episode.max_steps} steps, "
-                     f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}, "
+                     f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}{warmup}, "
                      f"action mapping '{env.uavs.action_mapping}', reward "
                      f"'{env.reward.kind}' (c_s = {env.reward.slope:g}, c_m = {env.reward.midpoint:g}).")
     notes.append("Paper values (Fig. 2 c, d) come from 46k episodes of training; compare budgets before numbers.")

@@ -391,10 +391,14 @@ def flat_config(config: TrainConfig) -> dict[str, Any]:
     return flat
 
 
+def _json_digest(data: Mapping[str, Any]) -> str:
+    """SHA-256 of `data`'s canonical JSON."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
 def config_digest(config: TrainConfig) -> str:
     """SHA-256 of the config's canonical JSON: equal digests, equal configs."""
-    text = json.dumps(train_config_to_dict(config), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    return _json_digest(train_config_to_dict(config))
 
 
 def training_digest(config: TrainConfig) -> str:
@@ -405,7 +409,7 @@ def training_digest(config: TrainConfig) -> str:
     for field in dataclasses.fields(config):
         if field.name not in ("run", "env", config.run.algo):
             del data[field.name]
-    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    return _json_digest(data)
 
 
 def config_differences(first: TrainConfig, second: TrainConfig) -> list[str]:

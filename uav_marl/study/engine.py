@@ -331,15 +331,15 @@ def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
     shutil.copy2(source, target)
 
 
-def reuse_trials(spec: StudySpec, study_dir: Path, finished: dict[str, Path]) -> dict[str, str]:
-    """Copy the `finished` trials (`finished_trials_by_config`) into the trials of `spec` with
-    the same config; each copy lands whole or not at all (copied beside, then renamed). The
+def reuse_trials(trials: list[Trial], study_dir: Path, finished: dict[str, Path]) -> dict[str, str]:
+    """Copy the `finished` trials (`finished_trials_by_config`) into the `trials` that train the
+    same; each copy lands whole or not at all (copied beside, then renamed). The
     checkpoints and the final model, nearly all of a run's bytes, are hard links to the origin's.
 
     Returns {"<arm>/seed_<k>": source run directory} of the copies.
     """
     copies = {}
-    for trial in spec.trials():
+    for trial in trials:
         origin = finished.get(training_digest(trial.config))
         if origin is None:
             continue
@@ -358,13 +358,13 @@ def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str |
     for source in reversed(sources):  # the first source given wins a config that several hold
         finished |= finished_trials_by_config(source)
     write_mapping(spec.to_dict(), study_dir / "study.yaml")
-    reused = reuse_trials(spec, study_dir, finished)
+    trials = spec.trials()
+    reused = reuse_trials(trials, study_dir, finished)
     if sources:
-        logger.info(f"reused {len(reused)} of {len(spec.trials())} trials from {', '.join(map(str, sources))}")
+        logger.info(f"reused {len(reused)} of {len(trials)} trials from {', '.join(map(str, sources))}")
     storage_path = storage or str(study_dir)
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency)
-    trials = spec.trials()
     atomic_write_text(study_dir / "engine.json", json.dumps(
         {"storage": storage_path, "experiment": EXPERIMENT, "address": address, "reused": reused,
          "trial_configs": {t.key: train_config_to_dict(t.config) for t in trials}}, indent=2) + "\n")

@@ -44,11 +44,11 @@ def test_time_to_target_smoke(tmp_path):
 
 
 def test_td3_update_benchmark_times_every_path(tmp_path):
-    from uav_marl.bench.td3_update import VARIANTS, run_td3_update
+    from uav_marl.bench.td3_update import PLAIN, PLAIN_FLUSHED, VARIANTS, run_td3_update
 
     out = tmp_path / "BENCHMARKS.md"
-    body = run_td3_update(out, updates=2, repeats=1, warmup=512)
-    for label in ("plain SB3 TD3, fp32", *VARIANTS):
+    body = run_td3_update(out, updates=2, repeats=1, warmup=512, settle=2)
+    for label in (PLAIN, PLAIN_FLUSHED, *VARIANTS):
         assert f"| {label} |" in body
     assert "| update | updates/s | x plain SB3 |" in body and markers("td3-update")[0] in out.read_text()
 

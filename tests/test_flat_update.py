@@ -11,7 +11,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from uav_marl.train.algorithms import PaperTD3, build_model
+from uav_marl.train.algorithms import PaperTD3, build_model, denormals_flushed, flushes_denormals
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.flat_update import FlatTD3Update
@@ -153,6 +153,40 @@ def test_weights_loaded_in_place_are_recast():
         model.set_parameters({"policy": other}, exact_match=False)
     assert ours._flat_update.is_current()
     assert_same_training(reference, ours, steps=(3,))
+
+
+def test_flushing_subnormals_is_scoped_to_its_block():
+    def numpy_subnormal():  # numpy in the same thread sees the mode too
+        return float(np.float32(1e-40) * np.float32(1.0))
+
+    with denormals_flushed(True):
+        assert flushes_denormals() and numpy_subnormal() == 0.0
+    assert not flushes_denormals() and numpy_subnormal() > 0.0
+    with denormals_flushed(False):
+        assert not flushes_denormals()
+    torch.set_flush_denormal(True)
+    try:
+        with denormals_flushed(True):
+            pass
+        assert flushes_denormals()  # a mode set outside the block is left as it was
+    finally:
+        torch.set_flush_denormal(False)
+
+
+@pytest.mark.parametrize("settings", [{}, {"td3__precision": "bf16", "td3__fused_optimizer": True}])
+def test_flushing_subnormals_in_the_update_keeps_the_parameters(settings):
+    reference, ours = warmed_up_model(**settings), warmed_up_model(**settings, td3__flush_denormal=True)
+    assert_same_training(reference, ours, steps=(2,))
+    for model in (reference, ours):  # what long training leaves: subnormal first moments
+        for state in model.critic.optimizer.state.values():
+            state["exp_avg"][..., :8] = 1e-39
+    flushing = []
+    sample = ours.replay_buffer.sample
+    ours.replay_buffer.sample = lambda *args, **kwargs: flushing.append(flushes_denormals()) or sample(*args, **kwargs)
+    assert_same_training(reference, ours, steps=(4, 3))
+    assert flushing == [True] * 7 and not flushes_denormals()  # on in the update, off after it
+    moments = [[state["exp_avg"] for state in model.critic.optimizer.state.values()] for model in (reference, ours)]
+    assert any(not torch.equal(a, b) for a, b in zip(*moments, strict=True))  # the flush did act
 
 
 def test_policies_of_another_shape_are_refused():

@@ -14,7 +14,7 @@ with a controller's noisy actions instead of uniform ones (`ControllerWarmup`).
 `PaperTD3` also has a faster gradient update, `FlatTD3Update` (hand-written gradients over flat
 parameter buffers, bit for bit SB3's update): ``td3.flat_update`` runs it in float32,
 ``td3.precision = "bf16"`` with bfloat16 hidden layers; ``td3.fused_optimizer`` hands Adam
-``fused=True``.
+``fused=True``; ``td3.flush_denormal`` flushes subnormal floats to zero while it runs.
 
 The algorithms live in `ALGORITHMS` by the name of ``run.algo``: each `Algorithm` says how to
 build the model for a run, which SB3 class loads it, and how many vector steps one training
@@ -24,9 +24,10 @@ and a hyperparameter section in `uav_marl.train.config` (ARCHITECTURE.md has the
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, get_args
 
@@ -133,6 +134,25 @@ PRECISIONS: tuple[str, ...] = get_args(Precision)
 HIDDEN_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
+def flushes_denormals() -> bool:
+    """Whether this thread's CPU now flushes subnormal floats to zero (torch has no getter)."""
+    return torch.tensor(1e-40, dtype=torch.float32).item() == 0.0
+
+
+@contextlib.contextmanager
+def denormals_flushed(enabled: bool) -> Iterator[None]:
+    """Flush subnormal floats to zero (FTZ/DAZ) inside the block when `enabled`, then restore the
+    thread's mode: it is per thread and global to it, so the environment's numpy must not see it."""
+    if not enabled or flushes_denormals():
+        yield
+        return
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
 class PaperTD3(TD3):
     """SB3's TD3 with the paper's decaying exploration noise (clipping comes from ClippedAdam).
 
@@ -140,16 +160,19 @@ class PaperTD3(TD3):
         exploration: the noise schedule (None: the action noise keeps its std).
         precision: the hidden layers' arithmetic, 'fp32' or 'bf16' (which runs on `FlatTD3Update`).
         flat_update: train 'fp32' with `FlatTD3Update` instead of SB3's ``train``.
+        flush_denormal: flush subnormal floats to zero during the gradient updates.
         warmup: the actions during the warm-up (None: SB3's uniform ones).
     """
 
     def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, precision: str = "fp32",
-                 flat_update: bool = False, warmup: ControllerWarmup | None = None, **kwargs: Any) -> None:
+                 flat_update: bool = False, flush_denormal: bool = False, warmup: ControllerWarmup | None = None,
+                 **kwargs: Any) -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision: got {precision!r}; allowed: {', '.join(PRECISIONS)}")
         self.exploration = exploration
         self.precision = precision
         self.flat_update = flat_update
+        self.flush_denormal = flush_denormal
         self.warmup = warmup
         self._flat_update: FlatTD3Update | None = None
         super().__init__(*args, **kwargs)
@@ -170,7 +193,11 @@ class PaperTD3(TD3):
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's TD3 update, or the same update through `FlatTD3Update` (replay sampling and
-        smoothing noise drawn as SB3 draws them)."""
+        smoothing noise drawn as SB3 draws them); with `flush_denormal`, subnormals flushed."""
+        with denormals_flushed(self.flush_denormal):
+            self._train(gradient_steps, batch_size)
+
+    def _train(self, gradient_steps: int, batch_size: int) -> None:
         if self.precision == "fp32" and not self.flat_update:
             super().train(gradient_steps, batch_size)
             return
@@ -275,7 +302,7 @@ def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
                        "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm,
                                             **({"fused": True} if td3.fused_optimizer else {})}},
         exploration=ExplorationSchedule.from_config(td3, config.total_steps), precision=td3.precision,
-        flat_update=td3.flat_update,
+        flat_update=td3.flat_update, flush_denormal=td3.flush_denormal,
         warmup=ControllerWarmup(config.env, td3.warmup_noise) if td3.warmup_policy == "aoa_follow" else None,
         seed=run.seed, device="cpu", verbose=0,
     )

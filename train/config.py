@@ -91,6 +91,11 @@ class TD3Config(Section):
     fused_optimizer: bool = False
     """Adam as torch's fused kernel (one pass over all parameters of a network) instead of its
     per-tensor loop: the same algorithm, rounded differently."""
+    flush_denormal: bool = False
+    """Treat subnormal floats as zero during the gradient updates (the CPU's FTZ/DAZ modes, only
+    there): Adam's first moments of parameters whose gradients stay zero (dead ReLU units) decay
+    through the subnormal range, where arithmetic is many times slower. Only those moments change
+    (to zero); the parameters stayed bit for bit the same where measured (BENCHMARKS.md)."""
 
 
 @dataclass(frozen=True)

@@ -174,7 +174,7 @@ class BenchCommand:
     """Instead, measure the study engine's overhead per trial against `uav-marl train` (~10 min; needs the
     study extra)."""
     td3_update: bool = False
-    """Instead, measure TD3 gradient updates/s of plain SB3 against our fp32 and bf16 update paths (~2 min)."""
+    """Instead, measure TD3 gradient updates/s of plain SB3 against our fp32 and bf16 update paths (~4 min)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:

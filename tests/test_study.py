@@ -363,6 +363,12 @@ def test_train_config_round_trip_of_every_comparison_arm():
                                                          spec).trials() if t.seed == 0}
         assert candidates["td3_centralized"] == uniform
     assert candidates["td3_aoa_warmup"] == comparison["td3_centralized"]
+    # The long-budget study is comparison's centralized TD3 with the fast update, for 2400 episodes.
+    long_budget = load_spec(Path(__file__).parents[1] / "examples" / "study_specs" / "td3_long_budget.yaml")
+    fast = comparison["td3_centralized"]
+    fast = dataclasses.replace(fast, run=dataclasses.replace(fast.run, episodes=2400), td3=dataclasses.replace(
+        fast.td3, precision="bf16", fused_optimizer=True, flush_denormal=True))
+    assert [t.config for t in long_budget.trials() if t.seed == 0] == [fast]
 
 
 @pytest.mark.parametrize(("args", "message"), [

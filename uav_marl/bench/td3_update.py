@@ -69,7 +69,7 @@ def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096,
                    target_noise_clip=td3.target_noise_clip,
                    policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers}, seed=0, device="cpu")
 
-    flushed = {PLAIN_FLUSHED}  # plain SB3 knows no flush_denormal: flushed around its train() here
+    # Plain SB3 knows no flush_denormal: PLAIN_FLUSHED is flushed around its train() here.
     models = {PLAIN: _filled(plain_td3(), warmup, settle), PLAIN_FLUSHED: _filled(plain_td3(), warmup, settle, True)}
     for label, overrides in VARIANTS.items():
         config = make_train_config("paper", **settings, **overrides)
@@ -77,7 +77,7 @@ def td3_update_rates(updates: int = 300, repeats: int = 5, warmup: int = 4096,
     seconds: dict[str, list[float]] = {label: [] for label in models}
     for _ in range(repeats):
         for label, model in models.items():
-            with denormals_flushed(label in flushed):
+            with denormals_flushed(label == PLAIN_FLUSHED):
                 start = time.thread_time()
                 model.train(gradient_steps=updates, batch_size=td3.batch_size)
                 seconds[label].append(time.thread_time() - start)

@@ -1,5 +1,5 @@
 """The PettingZoo face: PettingZoo's own tests over config combinations, pickling, determinism,
-bad input, rendering and registration."""
+fixed-structure infos, bad input, rendering and registration."""
 
 from __future__ import annotations
 
@@ -11,13 +11,15 @@ import numpy as np
 import pettingzoo
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test, state_test
 
 import uav_marl
 from uav_marl import env as aec_env
 from uav_marl import parallel_env
+from uav_marl.env import PETTINGZOO_PROBE, episode_metrics_from, reset_options
 
-pytestmark = pytest.mark.filterwarnings("ignore:reset options. ignoring unknown")
+# PettingZoo's tests pass a probe option; it must not warn (a user's unknown option must).
+pytestmark = pytest.mark.filterwarnings("error:reset options")
 
 
 def test_pettingzoo_parallel_api(combo):
@@ -30,6 +32,10 @@ def test_pettingzoo_seed_test(combo):
 
 def test_pettingzoo_aec_api(combo):
     api_test(aec_env(**combo), num_cycles=30)
+
+
+def test_pettingzoo_state_test(combo):
+    state_test(aec_env(**combo), parallel_env(**combo), num_cycles=300)
 
 
 def test_pettingzoo_max_cycles(combo):
@@ -92,15 +98,58 @@ def test_spaces_rewards_and_info():
     assert len(set(rewards.values())) == 3
 
 
-def test_truncation_at_the_episode_length_with_episode_metrics():
+def test_truncation_at_the_episode_length_with_episode_means():
     env = parallel_env(max_cycles=5)
     env.reset(seed=0)
+    rewards, r_fair = [], []
     for t in range(5):
-        _, _, terminations, truncations, infos = env.step({a: np.zeros(2) for a in env.agents})
+        _, reward, terminations, truncations, infos = env.step({a: np.zeros(2) for a in env.agents})
         assert not any(terminations.values())
         assert all(truncations.values()) == (t == 4)
+        rewards.append(np.mean(list(reward.values())))
+        r_fair.append(infos["uav_0"]["r_fair"])
     assert env.agents == []
-    assert set(infos["uav_0"]["episode_metrics"]) == {"reward", "r_fair", "sum_throughput_mbps"}
+    assert infos["uav_0"]["episode_reward"] == pytest.approx(np.mean(rewards), rel=1e-12)
+    assert infos["uav_0"]["episode_r_fair"] == pytest.approx(np.mean(r_fair), rel=1e-12)
+    assert episode_metrics_from(infos["uav_1"]) == {
+        name: float(means[0]) for name, means in env.episode_metrics.means().items()}
+
+
+def info_structure(infos):
+    """Each agent's info as key -> (shape, dtype), requiring numeric values."""
+    structure = {}
+    for agent, info in infos.items():
+        structure[agent] = {}
+        for key, value in info.items():
+            array = np.asarray(value)
+            assert array.dtype.kind in "biuf", f"{agent} {key}: {array.dtype} is not numeric"
+            structure[agent][key] = (array.shape, array.dtype)
+    return structure
+
+
+def test_infos_keep_one_numeric_structure_over_an_episode_and_the_next_reset(combo):
+    # TorchRL's PettingZooWrapper builds its info spec from the reset infos (issue 24).
+    env = parallel_env(**combo, max_cycles=24)
+    _, infos = env.reset(seed=2)
+    expected = info_structure(infos)
+    assert set(expected) == set(env.possible_agents)
+    assert all(infos[a]["episode_reward"] == 0.0 for a in env.possible_agents)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        *_, truncations, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        assert info_structure(infos) == expected
+    assert all(truncations.values())
+    assert info_structure(env.reset(seed=3)[1]) == expected
+    assert info_structure(env.reset()[1]) == expected
+
+
+def test_the_pettingzoo_probe_is_silent_and_a_users_unknown_options_warn():
+    assert reset_options(PETTINGZOO_PROBE) == {}
+    for options in ({"seed": 1}, {"options": {"uav_positions": np.zeros((3, 2))}}, {**PETTINGZOO_PROBE, "x": 1}):
+        with pytest.warns(UserWarning, match="ignoring unknown"):
+            assert reset_options(options) == {}
+    with pytest.warns(UserWarning, match=r"ignoring unknown \['speed'\]"):
+        parallel_env().reset(seed=0, options={"speed": 3})
 
 
 def good_actions(env):

@@ -14,18 +14,38 @@ agents share the paper's fairness reward.
 | Agents | `['uav_0', 'uav_1', 'uav_2']` (one per hotspot; `n_uavs=` changes it) |
 | Action space | `Box(-1, 1, (2,), float32)`: heading in [-180, 180) deg and distance in [0, r_max] |
 | Observation space | `Box(-1, 1, (12,), float32)`: 4 past positions, mean SINR, AoA mean (cos, sin), AoA spread |
+| State space | `Box(-1, 1, (8 D + 3,), float32)` (time in [0, 1]): the true world for centralized critics |
 | Reward | team: `1 / (1 + exp(-0.25 (R_fair - 20)))` to every agent (see `reward.kind` for others) |
 | Episode end | truncation after `episode.max_steps` = 256 steps; never termination |
-| Info | the step's raw physics for every agent (`WorldStep.physics`); the last step adds `episode_metrics` |
+| Info | the step's raw physics (`WorldStep.physics`) and the episode means so far: fixed keys (below) |
 | Render modes | `human`, `rgb_array` (top-down view) |
 
 Arguments: ``parallel_env(config=None, render_mode=None, **overrides)`` where `config` and
 `overrides` are those of `uav_marl.config.make_config` (e.g. ``wind="gust"``,
 ``channel__model="uma_av"``, ``n_uavs=4``, ``max_cycles=64``).
 
+The state, per quantity (D = number of UAVs; `uav_marl.core.state` derives each scale from the
+config and says why it holds):
+
+| slice | quantity | why a critic needs it |
+|---|---|---|
+| `[0, 2D)` | true UAV positions, scaled by the area | the observation holds dead-reckoned ones when GPS is denied |
+| `[2D, 4D)` | UAV ground velocities (m/s, scaled) | the drag coupling carries them into the next step |
+| `[4D, 6D)` | hotspot centres, scaled by the area | what R_fair depends on; agents see them only through AoA and SINR |
+| `[6D, 8D)` | hotspot velocities over the next step | where the hotspots go |
+| `[8D, 8D + 2)` | the wind that acts during the next step | what pushes the UAVs off station; no agent observes it |
+| `8D + 2` | t / episode.max_steps | the time left before truncation |
+
+Info: every agent's info has the same keys, shapes and numeric types at reset and at every step
+(TorchRL builds its specs from the reset infos): `t`, the `PHYSICS_FIELDS` of `WorldStep` and the
+episode means over the transitions so far, `episode_reward`, `episode_r_fair` and
+`episode_sum_throughput_mbps` (0 at reset). The final step's are the episode's means (also
+`env.episode_metrics.means()`); `wrappers.supersuit_vec_env` turns them into SB3's nested
+`episode_metrics` at the time limit (the batched VecEnv computes its own).
+
 `reset(options=...)` accepts ``{"uav_positions": array (D, 2)}`` to start from given positions;
-other keys are ignored with a warning (`reset_options`: the one policy of every face, because
-PettingZoo's API test passes arbitrary options and expects a reset).
+other keys are ignored with a warning (`reset_options`: the one policy of every face), except
+PettingZoo's API-test probe ``{"options": 1}``, which is ignored silently.
 
 ### Version History
 
@@ -34,6 +54,8 @@ PettingZoo's API test passes arbitrary options and expects a reset).
   (cartesian and disc optional), the team sigmoid of R_fair, 256-step truncated episodes. All
   three faces (``uav_marl/UAVBS-v0``, ``uav_marl/Centralized-v0``, the VecEnvs) share it; a
   change of dynamics, spaces or reward for the same arguments will get a new version.
+  Later v0 (same dynamics): `state()` and `state_space` added; the infos keep fixed keys (the
+  final step's nested `episode_metrics` became the flat `episode_*` keys of every step).
 """
 
 from __future__ import annotations
@@ -51,22 +73,29 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from uav_marl.config import EnvConfig, make_config
 from uav_marl.core import World, WorldStep
 from uav_marl.core.arrays import real_array
-from uav_marl.core.episode import EpisodeMetrics
+from uav_marl.core.episode import BASIC_METRICS, EpisodeMetrics
+from uav_marl.core.state import state_layout
 
 RESET_OPTIONS = ("uav_positions",)
 """The `reset` options every face understands."""
+PETTINGZOO_PROBE = {"options": 1}
+"""What PettingZoo's API tests pass to check that `reset` takes options; not a user's request."""
+EPISODE_INFO_KEYS = {name: f"episode_{name}" for name in BASIC_METRICS}
+"""The info key of each episode mean (`EpisodeMetrics` name -> flat key)."""
 
 
 def reset_options(options: Mapping[str, Any] | None, stacklevel: int = 3) -> dict[str, Any]:
     """The known `reset` options of `options`; unknown keys are ignored with a warning.
 
     This is the one policy of every face (ParallelEnv, AEC, centralized env, VecEnvs): not an
-    error, because PettingZoo's API test passes arbitrary options and expects a reset.
+    error, because PettingZoo's API test passes arbitrary options and expects a reset. Its
+    probe, exactly `PETTINGZOO_PROBE`, is ignored without a warning; any other unknown key a
+    caller passes is reported.
 
     Raises:
         TypeError: when `options` is not a mapping (or None).
     """
-    if options is None:
+    if options is None or options == PETTINGZOO_PROBE:
         return {}
     if not isinstance(options, Mapping):
         raise TypeError(f"reset options: got {type(options).__name__}; expected a dict such as "
@@ -76,6 +105,12 @@ def reset_options(options: Mapping[str, Any] | None, stacklevel: int = 3) -> dic
         warnings.warn(f"reset options: ignoring unknown {unknown}; known: {list(RESET_OPTIONS)}",
                       stacklevel=stacklevel)
     return {key: value for key, value in options.items() if key in RESET_OPTIONS}
+
+
+def episode_metrics_from(info: Mapping[str, Any]) -> dict[str, float]:
+    """The episode means in an info dict's flat keys, by their `EpisodeMetrics` names: the SB3
+    faces' ``episode_metrics`` at the time limit."""
+    return {name: float(info[key]) for name, key in EPISODE_INFO_KEYS.items()}
 
 
 def check_seed(seed: Any) -> int | None:
@@ -112,10 +147,14 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
         # One space object per agent, built once (PettingZoo asks for cached spaces).
         self.observation_spaces = {a: observation_space for a in self.possible_agents}
         self.action_spaces = {a: action_space for a in self.possible_agents}
+        layout = state_layout(self.config)
+        self.state_space = gymnasium.spaces.Box(layout.low, layout.high, dtype=np.float32)
+        """Bounds of `state()` (an attribute: `parallel_to_aec` copies it at construction)."""
         self.last_step: WorldStep | None = None
         self.terminal_infos: dict[str, dict[str, Any]] | None = None
         """The infos of the last finished episode's final step, kept across the next reset."""
         self.episode_metrics = EpisodeMetrics(self.config.metrics)
+        """The running episode means; the infos carry them as `EPISODE_INFO_KEYS`."""
         self._renderer = None
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -123,6 +162,17 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
 
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         return self.action_spaces[agent]
+
+    def state(self) -> np.ndarray:
+        """The global state (S,) float32 of the world now, inside `state_space` (see the module
+        docstring and `uav_marl.core.state`).
+
+        Raises:
+            RuntimeError: before the first reset.
+        """
+        if self.last_step is None:
+            raise RuntimeError("state() before reset(): call reset() first")
+        return self.world.state(self.last_step)[0]
 
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
         """Start an episode; returns (observations, infos) keyed by agent."""
@@ -198,8 +248,8 @@ class UAVParallelEnv(ParallelEnv, EzPickle):
 
     def _infos(self, step: WorldStep) -> dict[str, dict[str, Any]]:
         physics = step.physics(0)
-        if step.truncated:
-            physics["episode_metrics"] = {k: float(v[0]) for k, v in self.episode_metrics.means().items()}
+        means = self.episode_metrics.means()
+        physics.update((key, float(means[name][0]) if means else 0.0) for name, key in EPISODE_INFO_KEYS.items())
         # A dict per agent: wrappers (SuperSuit) write agent-specific keys into them.
         return {a: dict(physics) for a in self.possible_agents}
 

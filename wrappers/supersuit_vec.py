@@ -13,7 +13,9 @@ adapter restores:
   256-step time limit as a terminal state and never bootstrap there.
 
 SuperSuit also merges the next episode's reset info over the final step's info; the adapter
-puts the final step's physics back (the reset info goes to ``reset_infos``, as in SB3).
+puts the final step's physics back (the reset info goes to ``reset_infos``, as in SB3), with
+``episode_metrics`` (the episode means, from the ParallelEnv's flat ``episode_*`` keys) as the
+trainer reads it from every SB3 VecEnv at the time limit.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import supersuit
 from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import EnvConfig
-from uav_marl.env import UAVParallelEnv
+from uav_marl.env import UAVParallelEnv, episode_metrics_from
 
 
 class SuperSuitVecEnv(VecEnv):
@@ -58,7 +60,9 @@ class SuperSuitVecEnv(VecEnv):
             env = self._target(i)
             agent = env.possible_agents[i % self.agents_per_env]
             self.reset_infos[i] = {k: v for k, v in infos[i].items() if k != "terminal_observation"}
-            infos[i] = {**env.terminal_infos[agent], "terminal_observation": infos[i]["terminal_observation"],
+            final = env.terminal_infos[agent]
+            infos[i] = {**final, "episode_metrics": episode_metrics_from(final),
+                        "terminal_observation": infos[i]["terminal_observation"],
                         "TimeLimit.truncated": bool(truncations[i] and not terminations[i])}
         return observations, rewards.astype(np.float32), dones, infos
 

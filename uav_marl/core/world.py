@@ -35,6 +35,7 @@ from uav_marl.core.radio import (
     ue_rates_mbps,
 )
 from uav_marl.core.reward import REWARD_KINDS
+from uav_marl.core.state import global_state
 from uav_marl.core.wind import sample_wind
 
 STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement", "jitter")
@@ -232,6 +233,11 @@ class World:
                              f"{self.max_steps} transitions)")
         return Upcoming(t=int(t), hotspot_centre=self.batched_tracks[t + 1],
                         ue_position=self.tracks[t + 1][None, :, None, :] + self.offsets, wind=self.wind[t])
+
+    def state(self, step: WorldStep) -> np.ndarray:
+        """The global state (B, S) float32 after `step`, the WorldStep returned last: true UAV and
+        hotspot positions and velocities, the wind and the time (layout: `uav_marl.core.state`)."""
+        return global_state(self, step)
 
     def check_actions(self, actions: np.ndarray) -> np.ndarray:
         """Validate actions (B, D, 2): real numbers, right shape, finite. Returns them as float64.

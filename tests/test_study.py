@@ -7,6 +7,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import pickle
 import shutil
 import signal
 import socket
@@ -257,13 +258,42 @@ def _kill_tree(pid: int) -> None:
         os.killpg(pid, signal.SIGKILL)
 
 
+class Payload:
+    """Pickled, it touches a marker file when loaded: what a hostile tuner.pkl would do."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def files_state(folder: Path) -> dict[str, tuple[int, int]]:
+    """{relative path: (size, mtime)} of every file under `folder` (but its lock file)."""
+    return {str(f.relative_to(folder)): (f.stat().st_size, f.stat().st_mtime_ns)
+            for f in folder.rglob("*") if f.is_file() and f.name != "study.lock"}
+
+
+def plant_payloads(study: Path, storage: Path, marker: Path) -> None:
+    """A tuner.pkl payload in every place Tune's restore would read one: the study's own tune/
+    folder (as an older study kept it) and each experiment the study names."""
+    engine = json.loads((study / "engine.json").read_text())
+    for folder in [study / "tune", *(storage / name for name in engine["experiments"])]:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "tuner.pkl").write_bytes(pickle.dumps(Payload(marker)))
+
+
 @pytest.mark.slow
-def test_killed_study_resumes_without_retraining_or_duplicating(tmp_path):
+def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
+    """A killed study on a storage it shares with another study, copied and resumed, then resumed
+    itself: each touches only itself, no tuner.pkl is ever loaded, a deleted finished trial is
+    trained again and named, and the interrupted trial resumes exactly."""
     spec = tiny_spec(seeds=[0, 1], overrides={"run": {"episodes": 24, "eval_every_episodes": 4,
                                                       "checkpoint_every_episodes": 4}})
     spec_file = write_spec(tmp_path / "kill.yaml", spec)
-    study = tmp_path / "study"
-    driver = subprocess.Popen([*CLI, "study", "run", str(spec_file), "--out", str(study), "--max-concurrent", "1"],
+    study, storage, marker = tmp_path / "study", tmp_path / "storage", tmp_path / "payload-ran"
+    driver = subprocess.Popen([*CLI, "study", "run", str(spec_file), "--out", str(study), "--max-concurrent", "1",
+                               "--storage", str(storage)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     trials = load_spec(spec_file).trials()
     runs = [RunDir(t.run_dir(study)) for t in trials]
@@ -279,7 +309,29 @@ def test_killed_study_resumes_without_retraining_or_duplicating(tmp_path):
         driver.wait()
     done = [r for r in runs if (r.final_eval_dir / "info.json").exists()]
     before = {r.path: (r.manifest()["final_model"]["sha256"], r.train_csv.stat().st_mtime_ns) for r in done}
+    # Another study on the same storage runs to its end meanwhile, in an experiment of its own.
+    other = tmp_path / "other"
+    run_cli("study", "run", str(write_spec(tmp_path / "other.yaml", tiny_spec(name="other", seeds=[0]))),
+            "--out", str(other), "--storage", str(storage))
+    other_files = files_state(other)
+    # A copy of the killed study, with a finished trial's folder removed, resumes at a higher concurrency.
+    copy = tmp_path / "copy"
+    shutil.copytree(study, copy)
+    removed = next(t for t, r in zip(trials, runs, strict=True) if r in done)
+    shutil.rmtree(removed.run_dir(copy))
+    plant_payloads(copy, storage, marker)
+    plant_payloads(study, storage, marker)
+    original = files_state(study)
+    resumed_copy = run_cli("study", "resume", str(copy), "--max-concurrent", "2")
+    assert f"{removed.key}: no run directory" in resumed_copy.stderr
+    assert files_state(study) == original and files_state(other) == other_files  # the copy touched only itself
+    assert all(RunDir(t.run_dir(copy)).finished() for t in trials)
     run_cli("study", "resume", str(study))
+    assert not marker.exists(), "a planted tuner.pkl was loaded"
+    assert files_state(other) == other_files
+    # Four drivers, four experiments of their own (the copy's engine.json also lists the original's first).
+    names = {name for d in (study, other, copy) for name in json.loads((d / "engine.json").read_text())["experiments"]}
+    assert len(names) == 4 and all((storage / name).is_dir() for name in names)
     for run in done:  # finished trials are kept as they were
         assert (run.manifest()["final_model"]["sha256"], run.train_csv.stat().st_mtime_ns) == before[run.path]
     for run in runs:
@@ -287,13 +339,14 @@ def test_killed_study_resumes_without_retraining_or_duplicating(tmp_path):
         train = pd.read_csv(run.train_csv)
         assert train["episode"].is_unique and len(train) == 24
         assert not pd.read_csv(run.eval_csv).duplicated(["episode", "scenario", "eval_episode"]).any()
-    # The interrupted trial resumed exactly: equal to an uninterrupted run.
+    # The interrupted trial resumed exactly: equal to an uninterrupted run, in the study and its copy.
     interrupted = next(r for t, r in zip(trials, runs, strict=True) if r.path not in before)
     trial = trials[runs.index(interrupted)]
     plain = RunDir(Trainer(trial.config, tmp_path / "plain").train())
     for kind in ("train", "eval"):
-        pd.testing.assert_frame_equal(metrics_without_wall_clock(interrupted, kind),
-                                      metrics_without_wall_clock(plain, kind))
+        for run in (interrupted, RunDir(trial.run_dir(copy))):
+            pd.testing.assert_frame_equal(metrics_without_wall_clock(run, kind),
+                                          metrics_without_wall_clock(plain, kind))
 
 
 @pytest.mark.slow
@@ -316,9 +369,9 @@ def test_study_joins_a_separate_ray_head_with_address(tmp_path):
         run_cli("study", "run", str(spec_file), "--out", str(clustered), "--address", f"127.0.0.1:{port}",
                 "--storage", str(storage))
         assert all(RunDir(t.run_dir(clustered)).finished() for t in load_spec(spec_file).trials())
-        assert (storage / "tune").is_dir()  # Tune's experiment state went to the given storage
         engine = json.loads((clustered / "engine.json").read_text())
-        assert engine["address"] == f"127.0.0.1:{port}"
+        assert engine["address"] == f"127.0.0.1:{port}" and engine["storage"] == str(storage)
+        assert (storage / engine["experiments"][0]).is_dir()  # Tune's experiment went to the given storage
     finally:
         _stop_ray_head(temp_dir, port)
 

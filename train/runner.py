@@ -41,6 +41,7 @@ from tqdm import tqdm
 
 import uav_marl
 from uav_marl.config import EVAL_SCENARIOS
+from uav_marl.env import episode_metrics_from
 from uav_marl.evaluation import run_episodes
 from uav_marl.train.algorithms import build_model, learn_cadence, td3_cadence
 from uav_marl.train.checkpoint import load_checkpoint, load_run, read_checkpoint_state, save_checkpoint
@@ -109,6 +110,8 @@ class EpisodeRecorder(BaseCallback):
         sigma = getattr(self.model, "exploration_sigma", math.nan)
         for index in range(0, len(infos), self.agents_per_world):
             metrics = infos[index].get("episode_metrics")
+            if metrics is None and "terminal_observation" in infos[index]:  # a gymnasium face's flat keys
+                metrics = episode_metrics_from(infos[index])
             if metrics is not None:
                 self.episodes += 1
                 self.rows.append({"episode": self.episodes, "env_steps": self.num_timesteps,

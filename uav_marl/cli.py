@@ -143,16 +143,33 @@ def _train(argv: Sequence[str]) -> int:
         command = parse(TrainCommand, argv, prog, default=TrainCommand(config=stored))
         changes = flat_config(command.config)
         overrides = {name.replace(".", "__"): changes[name] for name in config_differences(stored, command.config)}
-        print(Trainer.resume(run.path, overrides).train(resume=True))
-        return 0
+        return _trained(Trainer.resume(run.path, overrides).train(resume=True))
     preset = known.preset or "quick"
     default = TrainCommand(config=make_train_config(preset, env=known.env_preset), preset=preset,
                            env_preset=known.env_preset)
     command = parse(TrainCommand, argv, prog, default=default)
     run = command.config.run
     run_dir = command.run_dir or Path("runs") / f"{run.algo}-{run.mode}-{Path(command.preset).stem}-seed{run.seed}"
-    print(train(command.config, run_dir, command="uav-marl train " + " ".join(argv)))
-    return 0
+    return _trained(train(command.config, run_dir, command="uav-marl train " + " ".join(argv)))
+
+
+INTERRUPTED = 130
+"""The exit code of a command stopped by Ctrl-C (SIGINT), as a shell reports one."""
+
+
+def _trained(run_dir: Path) -> int:
+    """Exit code of a train command: 0 for a finished run, 130 for one that Ctrl-C stopped (it saved a
+    checkpoint and says how to continue)."""
+    from uav_marl.train.rundir import RunDir
+
+    run = RunDir(run_dir)
+    if run.finished():
+        print(run_dir)
+        return 0
+    episodes = run.manifest().get("progress", {}).get("episodes", 0)
+    print(f"uav-marl: interrupted at episode {episodes} of {run.config().run.episodes}; continue with: "
+          f"uav-marl train --resume {run_dir}", file=sys.stderr)
+    return INTERRUPTED
 
 
 # --- bench ---------------------------------------------------------------------------------------------
@@ -295,7 +312,7 @@ class EvaluateCommand:
     targets: tyro.conf.Positional[tuple[str, ...]]
     """Run directories and/or controllers (static, hover_oracle, aoa_follow, position_oracle), each optionally as LABEL=TARGET; labels are unique (a run's default label is its folder name)."""  # noqa: E501
     out: Path = Path("evaluation")
-    """Folder for episodes.csv, summary.csv/.md, sweep.csv, trajectories.npz, evaluation.json."""
+    """Folder for episodes.csv, summary.csv/.md, sweep.csv, trajectories.npz, evaluation.json: new, empty, or an earlier evaluation (replaced whole; other files in it are kept)."""  # noqa: E501
     scenarios: tuple[str, ...] = ("eval-a", "eval-b", "random")
     """Start layouts to evaluate on (each once)."""
     winds: tuple[str, ...] = ("paper",)
@@ -356,7 +373,7 @@ class ReportCommand:
     runs: tuple[Path, ...] = ()
     """Run directories whose training curves go into Fig. 2 (grouped by algorithm); the evaluation must hold each."""
     out: Path = Path("report")
-    """Folder for the figures and report.md."""
+    """Folder for the figures, report.md and report.json: new, empty, or an earlier report (replaced whole; other files in it are kept), outside run directories."""  # noqa: E501
 
 
 def _report(argv: Sequence[str]) -> int:
@@ -478,8 +495,7 @@ class StudyResumeCommand:
     dir: tyro.conf.Positional[Path]
     """The study directory."""
     max_concurrent: int | None = None
-    """Trials at once (default: the CPU count); it can lower, not raise, the concurrency the study started with
-    (Tune restores that)."""
+    """Trials at once (default: the CPU count); it may differ from the study's start."""
 
 
 @dataclass
@@ -547,6 +563,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, FileExistsError) as err:  # expected mistakes; anything else is a bug
         print(f"uav-marl: error: {one_line(err)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as err:  # a study driver's Ctrl-C (StudyInterrupted), or one outside training
+        print(f"uav-marl: {one_line(err) if str(err) else 'interrupted'}", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

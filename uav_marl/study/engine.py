@@ -1,26 +1,32 @@
 """The study engine: every trial of a spec as a Ray Tune function trainable around the Trainer.
 
 Each trial trains an ordinary run directory (``DIR/trials/<arm>/seed_<k>/``) with the same
-Trainer as ``uav-marl train``; the Trainer's `stop` hook reports to Tune at every evaluation,
-with a small checkpoint that points at the run directory (the run directory holds the real,
-checksummed checkpoints, so nothing large is copied into Tune's storage). A retried or restored
-trial resumes its run directory exactly, as ``train --resume`` does; a finished one is not
-trained again. After training, a trial runs its final evaluation (cached in the trial).
+Trainer as ``uav-marl train``; the Trainer's `stop` hook reports metrics to Tune at every
+evaluation. The run directories are the study's only state: checksummed, pickle-free and
+exactly resumable. A study is never restored from Tune's (pickled) experiment state: each
+driver, `study run` or `study resume`, starts a fresh Tune experiment with a name of its own for
+the trials that have no final evaluation yet, and each of them resumes its run directory exactly,
+as ``train --resume`` does. So a study directory handed over by someone else runs no code of
+theirs, a kill at any moment leaves nothing half-restorable, and a resume may change
+`max_concurrent`.
 
 Study directory::
 
     study.yaml      the validated spec
-    engine.json     where Tune keeps its experiment (storage, name) for `study resume`, and the
-                    trials copied from another study (``reused``)
+    engine.json     the trials' resolved configs, the trials copied from another study
+                    (``reused``), the cluster address and storage given at the start (null: local),
+                    and the names of the Tune experiments its drivers ran (``experiments``)
     trials/<arm>/seed_<k>/   run directories (plus final_eval/ after training)
-    tune/           Tune's experiment state (local storage)
+    tune/<experiment>/       Tune's logs of each driver (local storage; never read back)
     report/         written by `uav-marl study report`
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import hashlib
 import importlib.util
 import json
 import logging
@@ -28,10 +34,13 @@ import os
 import shutil
 import tempfile
 import threading
+import time
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import psutil
 from filelock import FileLock, Timeout
 from tqdm import tqdm
 
@@ -51,7 +60,8 @@ except ImportError:  # the study extra is optional; `require_study_extra` says h
 logger = logging.getLogger(__name__)
 
 INSTALL_HINT = "the study engine needs Ray Tune and rliable: pip install 'uav-marl[study]'"
-EXPERIMENT = "tune"
+LOCAL_STORAGE = "tune"
+"""The folder of the study directory that holds Tune's experiments when no --storage is given."""
 
 
 def require_study_extra() -> None:
@@ -69,19 +79,13 @@ def _eval_metrics(state: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str
     return {"episodes": state["episodes"], "wall_seconds": state["wall_seconds"], **metrics}
 
 
-def _report(metrics: dict[str, Any], run_dir: Path) -> None:
-    with tempfile.TemporaryDirectory() as folder:
-        atomic_write_text(Path(folder) / "trial.json", json.dumps({"run_dir": str(run_dir), **metrics}) + "\n")
-        tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(folder))
-
-
 def train_trial(params: dict[str, Any]) -> None:
     """The Tune trainable: train (or resume) one trial's run directory, then evaluate it."""
     run = RunDir(params["run_dir"])
     config = train_config_from_dict(params["config"])
 
     def hook(state: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
-        _report(_eval_metrics(state, rows), run.path)
+        tune.report(_eval_metrics(state, rows))  # no Tune checkpoint: the run directory is the state
         return False
 
     if run.exists() and not (run.is_run() and (run.manifest().get("checkpoints") or run.finished())):
@@ -149,28 +153,69 @@ class StudyProgress:
         self.bar.refresh()
 
 
-def _init_ray(address: str | None, max_concurrent: int) -> bool:
+class StudyInterrupted(KeyboardInterrupt):
+    """A study driver was interrupted (SIGINT); its trials resume with `uav-marl study resume`."""
+
+
+def ray_temp_dir(study_dir: Path) -> Path:
+    """The temporary folder of the private Ray a driver of `study_dir` starts: one per study, short
+    (Ray's socket paths must fit 107 bytes), so that a later driver can find and stop the processes
+    of a Ray whose driver was killed (`stop_stale_ray`)."""
+    digest = hashlib.sha256(str(study_dir).encode()).hexdigest()[:12]
+    return Path(tempfile.gettempdir()) / f"uav-marl-ray-{digest}"
+
+
+def stop_stale_ray(study_dir: Path) -> int:
+    """Kill what is left of a private Ray that an earlier, killed driver of `study_dir` started
+    (found by its temporary folder); returns how many processes were stopped. Called with the
+    study lock held, so no live driver owns them."""
+    marker = str(ray_temp_dir(study_dir))
+    stale = []
+    for process in psutil.process_iter(["cmdline"]):
+        with contextlib.suppress(psutil.Error):
+            if process.pid != os.getpid() and marker in " ".join(process.info["cmdline"] or []):
+                stale.append(process)
+    for process in stale:
+        with contextlib.suppress(psutil.Error):
+            process.kill()
+    psutil.wait_procs(stale, timeout=10)
+    if stale:
+        logger.warning(f"stopped {len(stale)} processes of a Ray left behind by a killed driver of {study_dir}")
+    return len(stale)
+
+
+def _init_ray(address: str | None, max_concurrent: int, study_dir: Path) -> bool:
     """Start (or join) Ray unless this process already did; True if this call connected."""
-    # Tune warns when checkpoints come faster than every 5 s; ours are pointers, cheap to sync.
-    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if ray.is_initialized():
         return False
-    # "local" starts a private Ray even if a `ray start` cluster runs on this machine.
-    kwargs = {"address": address} if address else {"address": "local", "num_cpus": max_concurrent}
+    if address:
+        kwargs: dict[str, Any] = {"address": address}
+    else:  # "local" starts a private Ray even if a `ray start` cluster runs on this machine
+        stop_stale_ray(study_dir)
+        kwargs = {"address": "local", "num_cpus": max_concurrent, "_temp_dir": str(ray_temp_dir(study_dir))}
     ray.init(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
              configure_logging=False, **kwargs)
     return True
 
 
 def _tuner_args(storage: str, name: str, max_concurrent: int) -> dict[str, Any]:
-    run_config = tune.RunConfig(
-        name=name, storage_path=storage, verbose=0,
-        failure_config=tune.FailureConfig(max_failures=2),
-        checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
-    )
+    run_config = tune.RunConfig(name=name, storage_path=storage, verbose=0,
+                                failure_config=tune.FailureConfig(max_failures=2))
     return {"run_config": run_config,
             "tune_config": tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=False,
                                            trial_dirname_creator=_trial_dirname)}
+
+
+def experiment_name(study: str) -> str:
+    """A Tune experiment name that no other driver uses, on any storage: the study's name, the
+    start time and a random suffix."""
+    return f"{study}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
+
+
+def tune_storage(study_dir: Path, engine: dict[str, Any]) -> str:
+    """Where this study's drivers put their Tune experiments: the storage given when the study
+    started (a cluster's shared path), else the study's own ``tune/`` folder."""
+    return engine.get("storage") or str(study_dir / LOCAL_STORAGE)
 
 
 def _trial_dirname(trial: Any) -> str:
@@ -233,20 +278,51 @@ def study_lock(study_dir: Path) -> FileLock:
     return lock
 
 
-def _run(trials: list[Trial], study_dir: Path, tuner: Any, show_progress: bool, connected: bool) -> Path:
+def _run(trials: list[Trial], pending: list[Trial], study_dir: Path, tuner: Any, show_progress: bool,
+         connected: bool) -> Path:
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C ends the driver; Tune's restore hint does not apply
     try:
         if show_progress:
             with StudyProgress([t.run_dir(study_dir) for t in trials], [t.config.run.episodes for t in trials]):
                 results = tuner.fit()
         else:
             results = tuner.fit()
+    except KeyboardInterrupt:
+        raise StudyInterrupted(f"study interrupted; continue it with: uav-marl study resume {study_dir}") from None
     finally:
         if connected:  # a Ray this call started (or joined) is let go again
             ray.shutdown()
     failed = [r for r in results if r.error is not None]
     if failed:
-        raise RuntimeError(f"{len(failed)} of {len(trials)} trials failed; first error: {failed[0].error}")
+        raise RuntimeError(f"{len(failed)} of {len(pending)} trials failed; first error: {failed[0].error}")
     return study_dir
+
+
+def _launch(spec: StudySpec, trials: list[Trial], study_dir: Path, engine: dict[str, Any], max_concurrent: int | None,
+            progress: bool, address: str | None) -> Path:
+    """Train every trial of `trials` that has no final evaluation yet, in a new Tune experiment of
+    this driver's own; each resumes its run directory, if it has one."""
+    pending = [t for t in trials if not info_file(RunDir(t.run_dir(study_dir))).exists()]
+    if not pending:
+        logger.info(f"{study_dir}: every trial has finished")
+        return study_dir
+    concurrency = max_concurrent or os.cpu_count() or 1
+    connected = _init_ray(address, concurrency, study_dir)
+    name = experiment_name(spec.name)
+    engine["experiments"] = [*engine.get("experiments", []), name]
+    write_engine(study_dir, engine)
+    tuner = tune.Tuner(_trainable(), param_space=_param_space(pending, study_dir),
+                       **_tuner_args(tune_storage(study_dir, engine), name, concurrency))
+    return _run(trials, pending, study_dir, tuner, progress, connected)
+
+
+def write_engine(study_dir: Path, engine: dict[str, Any]) -> None:
+    atomic_write_text(study_dir / "engine.json", json.dumps(engine, indent=2) + "\n")
+
+
+def check_max_concurrent(max_concurrent: int | None) -> None:
+    if max_concurrent is not None and max_concurrent < 1:
+        raise ConfigError(f"--max-concurrent must be at least 1 (trials at once), got {max_concurrent}")
 
 
 def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None = None, address: str | None = None,
@@ -272,6 +348,7 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
             them.
     """
     require_study_extra()
+    check_max_concurrent(max_concurrent)
     spec = spec if isinstance(spec, StudySpec) else load_spec(spec)
     given = [reuse] if isinstance(reuse, str | os.PathLike) else list(reuse)
     sources = [Path(r).resolve() for r in given]
@@ -279,6 +356,8 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         if not (source / "study.yaml").is_file():
             raise ConfigError(f"--reuse {name}: not a study directory (no study.yaml)")
     study_dir = Path(out or Path("studies") / spec.name).resolve()
+    if study_dir.exists() and not study_dir.is_dir():
+        raise ConfigError(f"--out {study_dir}: is a file, not a folder; give a new or empty folder")
     if address and not storage:
         raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
                           "(Ray needs shared storage across nodes since 2.7)")
@@ -362,25 +441,21 @@ def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str |
     reused = reuse_trials(trials, study_dir, finished)
     if sources:
         logger.info(f"reused {len(reused)} of {len(trials)} trials from {', '.join(map(str, sources))}")
-    storage_path = storage or str(study_dir)
-    concurrency = max_concurrent or os.cpu_count() or 1
-    connected = _init_ray(address, concurrency)
-    atomic_write_text(study_dir / "engine.json", json.dumps(
-        {"storage": storage_path, "experiment": EXPERIMENT, "address": address, "reused": reused,
-         "trial_configs": {t.key: train_config_to_dict(t.config) for t in trials}}, indent=2) + "\n")
-    tuner = tune.Tuner(_trainable(), param_space=_param_space(trials, study_dir),
-                       **_tuner_args(storage_path, EXPERIMENT, concurrency))
-    return _run(trials, study_dir, tuner, progress, connected)
+    engine = {"storage": storage, "address": address, "reused": reused, "experiments": [],
+              "trial_configs": {t.key: train_config_to_dict(t.config) for t in trials}}
+    write_engine(study_dir, engine)
+    return _launch(spec, trials, study_dir, engine, max_concurrent, progress, address)
 
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,
                  address: str | None = None) -> Path:
     """Continue an interrupted study: finished trials stay, interrupted ones resume exactly.
 
-    `max_concurrent` sizes the local Ray, so it can lower the trials at once; Tune restores the
-    experiment's own limit, so it cannot raise the concurrency the study started with.
+    Only the study directory is read: the spec, engine.json and the run directories, never a
+    Tune experiment's state. `max_concurrent` may differ from the study's start.
     """
     require_study_extra()
+    check_max_concurrent(max_concurrent)
     study_dir = Path(study_dir).resolve()
     if not (study_dir / "engine.json").is_file():
         raise ConfigError(f"{study_dir}: not a study directory (no engine.json); start one with `uav-marl study run`")
@@ -392,16 +467,26 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
 
 
 def _resume(study_dir: Path, max_concurrent: int | None, progress: bool, address: str | None) -> Path:
-    engine = json.loads((study_dir / "engine.json").read_text())
+    engine = read_engine(study_dir)
     spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
     trials = started_trials(spec, study_dir, engine)
-    concurrency = max_concurrent or os.cpu_count() or 1
-    connected = _init_ray(address or engine.get("address"), concurrency)
-    path = f"{engine['storage'].rstrip('/')}/{engine['experiment']}"
-    if tune.Tuner.can_restore(path):
-        tuner = tune.Tuner.restore(path, _trainable(), resume_unfinished=True, resume_errored=True,
-                                   param_space=_param_space(trials, study_dir))
-    else:  # interrupted before Tune saved its first experiment state
-        tuner = tune.Tuner(_trainable(), param_space=_param_space(trials, study_dir),
-                           **_tuner_args(engine["storage"], engine["experiment"], concurrency))
-    return _run(trials, study_dir, tuner, progress, connected)
+    for trial in trials:
+        if not trial.run_dir(study_dir).exists():
+            copied = engine["reused"].pop(trial.key, None)
+            origin = f" (was copied from {copied})" if copied else ""
+            logger.warning(f"{trial.key}: no run directory in {study_dir}{origin}; training it from the start")
+    return _launch(spec, trials, study_dir, engine, max_concurrent, progress, address or engine.get("address"))
+
+
+def read_engine(study_dir: Path) -> dict[str, Any]:
+    """engine.json, with a study from before drivers named their own experiments brought up to
+    date: its Tune state is never read, and a storage that was the study's own folder (written as
+    an absolute path, which in a copied study names the original) becomes local."""
+    engine = json.loads((study_dir / "engine.json").read_text())
+    if "experiment" in engine:
+        storage = engine.pop("experiment") and engine.get("storage")
+        if storage and "://" not in storage and (Path(storage) / "study.yaml").exists():
+            engine["storage"] = None
+    engine.setdefault("reused", {})
+    engine.setdefault("experiments", [])
+    return engine

@@ -400,7 +400,7 @@ def _stop_ray_head(temp_dir: Path, port: int) -> None:
 def test_train_config_round_trip_of_every_comparison_arm():
     for trial in load_spec("comparison").trials()[:4]:
         assert spec_from_dict({"arms": {"a": train_config_to_dict(trial.config)}}).trials()[0].config == trial.config
-    assert set(STUDY_PRESETS) == {"comparison", "paper", "td3_update", "smoke"}
+    assert set(STUDY_PRESETS) == {"comparison", "paper", "td3_update", "long", "long_centralized", "smoke"}
     # td3_update's fp32 arm is comparison's td3_centralized, so `--reuse` finds its trials.
     precision = {t.arm: t.config for t in load_spec("td3_update").trials() if t.seed == 0}
     comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}
@@ -422,6 +422,25 @@ def test_train_config_round_trip_of_every_comparison_arm():
     fast = dataclasses.replace(fast, run=dataclasses.replace(fast.run, episodes=2400), td3=dataclasses.replace(
         fast.td3, precision="bf16", fused_optimizer=True, flush_denormal=True))
     assert [t.config for t in long_budget.trials() if t.seed == 0] == [fast]
+
+
+def test_the_long_study_is_comparison_at_ten_thousand_episodes_and_reuses_its_centralized_half():
+    from uav_marl.train.config import training_digest
+
+    comparison = {t.key: t.config for t in load_spec("comparison").trials()}
+    long, centralized = load_spec("long"), load_spec("long_centralized")
+    assert [t.arm for t in long.trials()][:4] == ["td3_centralized", "ppo_centralized", "td3_shared", "ppo_shared"]
+    for trial in long.trials():
+        quick, config = comparison[trial.key], trial.config
+        assert (config.run.episodes, config.run.eval_every_episodes) == (10_000, 250)
+        assert config.td3.warmup_policy == "uniform" and quick.td3.warmup_policy == "aoa_follow"
+        fast = (config.td3.precision, config.td3.fused_optimizer, config.td3.flush_denormal)
+        assert fast == ("bf16", True, True)
+        assert config.ppo == quick.ppo and config.env == quick.env and config.run.mode == quick.run.mode
+    # Its centralized pair is the study run first, so `--reuse` of it leaves only the shared pair to train.
+    digests = {training_digest(t.config) for t in long.trials()}
+    assert {training_digest(t.config) for t in centralized.trials()} < digests
+    assert centralized.compare == (("td3_centralized", "ppo_centralized"),)
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -48,6 +48,24 @@ def _four_arms(td3_update_to_data: float, ppo_batch_size: int, n_uavs: int = 3) 
 _COMPARE_4 = [["td3_centralized", "ppo_centralized"], ["td3_shared", "ppo_shared"],
               ["td3_centralized", "td3_shared"], ["ppo_centralized", "ppo_shared"]]
 
+LONG_EPISODES = 10_000
+"""The long study's budget: the paper's own claim point (TD3 near 22 within about 10^4 episodes)."""
+_LONG_OVERRIDES = {
+    # Evaluations every 250 episodes are enough for the curves; a checkpoint at each of them.
+    "run": {"episodes": LONG_EPISODES, "eval_every_episodes": 250, "checkpoint_every_episodes": 250},
+    # The paper's uniform warm-up: aoa_follow's would hand TD3 a controller's demonstrations that PPO
+    # never gets. The fast update (bf16, fused Adam, subnormals flushed) learns as fp32 does over seeds
+    # (td3_update) and leaves the bf16 parameters bit for bit the same (the flush).
+    "td3": {"warmup_policy": "uniform", "precision": "bf16", "fused_optimizer": True, "flush_denormal": True},
+}
+
+
+def _long(arms: Sequence[str], name: str) -> dict[str, Any]:
+    four = _four_arms(td3_update_to_data=0.25, ppo_batch_size=512)
+    return {"name": name, "train_preset": "quick", "seeds": [0, 1, 2, 3, 4], "overrides": _LONG_OVERRIDES,
+            "arms": {arm: four[arm] for arm in arms},
+            "compare": [pair for pair in _COMPARE_4 if set(pair) <= set(arms)]}
+
 STUDY_PRESETS: dict[str, dict[str, Any]] = {
     "comparison": {
         "name": "comparison", "train_preset": "quick", "seeds": [0, 1, 2, 3, 4],
@@ -66,6 +84,8 @@ STUDY_PRESETS: dict[str, dict[str, Any]] = {
                  "td3_centralized_bf16": {"td3": {"precision": "bf16", "fused_optimizer": True}}},
         "compare": [["td3_centralized_bf16", "td3_centralized"]],
     },
+    "long": _long(["td3_centralized", "ppo_centralized", "td3_shared", "ppo_shared"], "long"),
+    "long_centralized": _long(["td3_centralized", "ppo_centralized"], "long_centralized"),
     "smoke": {
         "name": "smoke", "train_preset": "smoke", "seeds": [0, 1], "overrides": {},
         "arms": {"td3": {"run": {"algo": "td3"}}, "ppo": {"run": {"algo": "ppo"}}},
@@ -77,7 +97,10 @@ the paper's wind, 5 seeds. ``paper``: the same arms at the paper's 46k-episode b
 per trial on a CPU: launch it on a cluster). ``td3_update``: centralized TD3 at the quick budget
 with SB3's fp32 update against the bf16 update with fused Adam, 5 seeds; its fp32 arm is
 `comparison`'s td3_centralized, so ``--reuse`` of a comparison study skips retraining it.
-``smoke``: seconds, for tests."""
+``long``: comparison's four arms at the paper's claim point, 10^4 episodes, with the paper's
+uniform TD3 warm-up and TD3's fast update (about 10 h on 2 cores). ``long_centralized``: its
+centralized pair, run first; ``long`` then starts with ``--reuse`` of it and trains the shared pair
+only. ``smoke``: seconds, for tests."""
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,8 @@ with a controller's noisy actions instead of uniform ones (`ControllerWarmup`).
 `PaperTD3` also has a faster gradient update, `FlatTD3Update` (hand-written gradients over flat
 parameter buffers, bit for bit SB3's update): ``td3.flat_update`` runs it in float32,
 ``td3.precision = "bf16"`` with bfloat16 hidden layers; ``td3.fused_optimizer`` hands Adam
-``fused=True``; ``td3.flush_denormal`` flushes subnormal floats to zero while it runs.
+``fused=True``; ``td3.flush_denormal`` flushes subnormal floats to zero while it runs. `PaperPPO` is SB3's PPO
+with the same kind of opt-in update, `FlatPPOUpdate` (``ppo.flat_update``, ``ppo.precision``).
 
 The algorithms live in `ALGORITHMS` by the name of ``run.algo``: each `Algorithm` says how to
 build the model for a run, which SB3 class loads it, and how many vector steps one training
@@ -37,12 +38,14 @@ from stable_baselines3 import PPO, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
+from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 
 from uav_marl.config import EnvConfig, Registry
 from uav_marl.controllers import AoAFollow
 from uav_marl.core.observation import ObservationEncoder
 from uav_marl.train.config import Precision, TD3Config, TrainConfig
+from uav_marl.train.flat_ppo_update import FlatPPOUpdate
 from uav_marl.train.flat_update import FlatTD3Update
 
 
@@ -183,13 +186,35 @@ class PaperTD3(TD3):
 
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        if self.warmup is None or self.num_timesteps >= learning_starts:
-            return super()._sample_action(learning_starts, action_noise, n_envs)
-        # The noise comes from the action space's generator, as SB3's uniform warm-up draws do
-        # (so a checkpoint's random state covers it).
-        actions = self.warmup(self._last_obs, self.action_space.np_random)
-        actions = np.clip(actions, self.action_space.low, self.action_space.high).astype(np.float32)
-        return actions, self.policy.scale_action(actions)
+        """(action for the env, action for the replay buffer): SB3's, with the actor called directly.
+
+        During the warm-up, SB3's uniform actions or the warm-up controller's. After it, what SB3's
+        ``_sample_action`` computes from ``predict``: the actor's output unscaled to the action
+        space, scaled back, plus the noise, clipped, and unscaled for the env.
+        """
+        if self.num_timesteps < learning_starts:
+            if self.warmup is None:
+                return super()._sample_action(learning_starts, action_noise, n_envs)
+            # The noise comes from the action space's generator, as SB3's uniform warm-up draws do
+            # (so a checkpoint's random state covers it).
+            actions = self.warmup(self._last_obs, self.action_space.np_random)
+            actions = np.clip(actions, self.action_space.low, self.action_space.high).astype(np.float32)
+            return actions, self.policy.scale_action(actions)
+        scaled = self.policy.scale_action(self.policy.unscale_action(self.actor_output(self._last_obs)))
+        if action_noise is not None:
+            scaled = np.clip(scaled + action_noise(), -1, 1)
+        return self.policy.unscale_action(scaled), scaled
+
+    def actor_output(self, observations: np.ndarray) -> np.ndarray:
+        """The actor's output (in [-1, 1]) for a batch of observations, with the float ops of SB3's
+        ``predict``: ``Actor.forward`` on them as a tensor, its layers' ``forward`` called in turn,
+        without predict's per-call conversions, checks and train-mode switch (the actor has no
+        layer that acts differently in training) or the module-call machinery (no hooks here)."""
+        with torch.inference_mode():
+            x = self.actor.extract_features(torch.as_tensor(observations), self.actor.features_extractor)
+            for layer in self.actor.mu:
+                x = layer.forward(x)
+            return x.numpy().reshape((-1, *self.action_space.shape))
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's TD3 update, or the same update through `FlatTD3Update` (replay sampling and
@@ -308,15 +333,73 @@ def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
     )
 
 
-def build_ppo(config: TrainConfig, venv: VecEnv) -> PPO:
-    """SB3's PPO with the paper's settings on `venv`."""
+class PaperPPO(PPO):
+    """SB3's PPO, whose minibatch updates can run on `FlatPPOUpdate` (hand-written gradients through the
+    MLPs over flat parameter buffers); with 'fp32' and no flat update it is SB3's PPO as it is.
+
+    Args:
+        precision: the hidden layers' arithmetic, 'fp32' or 'bf16' (which runs on `FlatPPOUpdate`).
+        flat_update: train 'fp32' with `FlatPPOUpdate` instead of SB3's ``train``.
+    """
+
+    def __init__(self, *args: Any, precision: str = "fp32", flat_update: bool = False, **kwargs: Any) -> None:
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision: got {precision!r}; allowed: {', '.join(PRECISIONS)}")
+        self.precision = precision
+        self.flat_update = flat_update
+        self._flat_update: FlatPPOUpdate | None = None
+        super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_flat_update"]
+
+    def train(self) -> None:
+        """SB3's PPO update, or the same update through `FlatPPOUpdate` (the same minibatches, drawn
+        as SB3 draws them, and the same logged values)."""
+        if self.precision == "fp32" and not self.flat_update:
+            super().train()
+            return
+        if self.clip_range_vf is not None or self.target_kl is not None or not self.normalize_advantage or self.use_sde:
+            raise ValueError("the flat PPO update supports normalised advantages without value clipping, KL "
+                             "early stop or gSDE (what uav-marl's PPO uses)")
+        update = self._flat_update
+        if update is None or update.policy is not self.policy or not update.is_current():
+            update = self._flat_update = FlatPPOUpdate(self.policy, HIDDEN_DTYPES[self.precision])
+        update.refresh_if_changed()  # e.g. set_parameters() loaded weights in place
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        stats = []
+        for _ in range(self.n_epochs):
+            epoch = [update.step(data, clip_range, self.ent_coef, self.vf_coef, self.max_grad_norm)
+                     for data in self.rollout_buffer.get(self.batch_size)]
+            stats += epoch
+            self._n_updates += 1
+        buffer = self.rollout_buffer
+        for key, name in (("entropy_loss", "entropy_loss"), ("policy_gradient_loss", "policy_loss"),
+                          ("value_loss", "value_loss"), ("clip_fraction", "clip_fraction")):
+            self.logger.record(f"train/{key}", np.mean([getattr(s, name).item() for s in stats]))
+        self.logger.record("train/approx_kl", np.mean([s.approx_kl.numpy() for s in epoch]))  # SB3: the last epoch's
+        self.logger.record("train/loss", stats[-1].loss.item())
+        self.logger.record("train/explained_variance",
+                           explained_variance(buffer.values.flatten(), buffer.returns.flatten()))
+        self.logger.record("train/std", torch.exp(self.policy.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+
+
+def build_ppo(config: TrainConfig, venv: VecEnv) -> PaperPPO:
+    """SB3's PPO with the paper's settings on `venv` (`PaperPPO`: SB3's update unless ``ppo.precision``
+    or ``ppo.flat_update`` picks the flat one)."""
     ppo = config.ppo
     layers = [ppo.hidden_units] * ppo.hidden_layers
-    return PPO(
+    return PaperPPO(
         "MlpPolicy", venv, learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
         n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
         ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
-        policy_kwargs={"net_arch": {"pi": layers, "vf": layers}}, seed=config.run.seed, device="cpu", verbose=0,
+        policy_kwargs={"net_arch": {"pi": layers, "vf": layers},
+                       **({"optimizer_kwargs": {"fused": True}} if ppo.fused_optimizer else {})},
+        precision=ppo.precision, flat_update=ppo.flat_update, seed=config.run.seed, device="cpu", verbose=0,
     )
 
 
@@ -331,7 +414,7 @@ def ppo_cycle(config: TrainConfig, n_envs: int) -> int:
 
 
 ALGORITHMS.register("td3", Algorithm(build=build_td3, model_class=PaperTD3, cycle=td3_cycle))
-ALGORITHMS.register("ppo", Algorithm(build=build_ppo, model_class=PPO, cycle=ppo_cycle))
+ALGORITHMS.register("ppo", Algorithm(build=build_ppo, model_class=PaperPPO, cycle=ppo_cycle))
 
 
 def build_model(config: TrainConfig, venv: VecEnv) -> BaseAlgorithm:

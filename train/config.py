@@ -127,6 +127,16 @@ class PPOConfig(Section):
     """Value-loss weight."""
     max_grad_norm: float = bounded(0.5, gt=0.0, le=1e6)
     """Gradient-norm clip."""
+    precision: Precision = "fp32"
+    """Arithmetic of the minibatch updates' hidden-to-hidden layers: 'fp32' as SB3; 'bf16' runs those
+    matmuls in bfloat16 with float32 weights, optimizer state and losses, on the flat update. It pays
+    only on CPUs with bf16 matmul units (AMX, AVX-512 BF16); elsewhere it is slower (BENCHMARKS.md)."""
+    flat_update: bool = False
+    """Run the fp32 update with hand-written gradients through the MLPs over flat parameter buffers
+    (FlatPPOUpdate) instead of SB3's train(): the same loss and optimizer, faster. 'bf16' always runs on it."""
+    fused_optimizer: bool = False
+    """Adam as torch's fused kernel (one pass over all parameters) instead of its per-tensor loop: the
+    same algorithm, rounded differently."""
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,12 @@ def format_cell(value: Any) -> str:
     return str(value)
 
 
+def escape_cell(text: str) -> str:
+    """A cell's text with the characters that would end the cell or the row escaped (a `|` in a
+    label would split it into two columns, a newline would end the table)."""
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
 def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Iterable[str] | None = None,
                    formatter: Callable[[Any], str] = format_cell) -> str:
     """Rows of dicts as a GitHub markdown table.
@@ -23,6 +29,7 @@ def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Iterable[str] | N
         formatter: turns a value into its cell text (default `format_cell`).
     """
     columns = list(columns if columns is not None else (rows[0] if rows else ()))
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(formatter(row[c]) if c in row else "" for c in columns) + " |" for row in rows]
+    lines = ["| " + " | ".join(escape_cell(str(c)) for c in columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(escape_cell(formatter(row[c])) if c in row else "" for c in columns) + " |"
+              for row in rows]
     return "\n".join(lines)

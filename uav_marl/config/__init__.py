@@ -10,6 +10,7 @@ from uav_marl.config.io import (
     EVAL_SCENARIOS,
     SCENARIOS,
     WIND_PRESETS,
+    UniqueKeyLoader,
     atomic_path,
     atomic_write_text,
     config_from_dict,
@@ -21,6 +22,7 @@ from uav_marl.config.io import (
     save_config,
     scenario_config,
     section_from_dict,
+    unique_pairs,
     write_mapping,
 )
 from uav_marl.config.registry import Registry, UnknownNameError
@@ -41,8 +43,8 @@ from uav_marl.config.sections import (
 __all__ = [
     "ENV_PRESETS", "EVAL_SCENARIOS", "SCENARIOS", "SECTIONS", "WIND_PRESETS", "ChannelConfig", "ConfigError",
     "EnvConfig", "EpisodeConfig", "HotspotConfig", "MetricsConfig", "ObservationConfig", "Registry",
-    "RewardConfig", "UAVConfig", "UnknownNameError", "WindConfig", "WorldConfig", "atomic_path",
+    "RewardConfig", "UAVConfig", "UniqueKeyLoader", "UnknownNameError", "WindConfig", "WorldConfig", "atomic_path",
     "atomic_write_text", "config_from_dict", "config_to_dict", "did_you_mean", "hotspot_layout", "is_integer",
     "load_config", "make_config", "read_mapping", "save_config", "scenario_config", "section_from_dict",
-    "write_mapping",
+    "unique_pairs", "write_mapping",
 ]

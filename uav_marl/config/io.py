@@ -136,14 +136,44 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         os.fsync(handle.fileno())
 
 
+class UniqueKeyLoader(yaml.SafeLoader):
+    """A YAML loader that refuses a key given twice in one mapping (plain YAML keeps the last, so a
+    repeated section would silently replace the first)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        keys = [self.construct_object(key, deep=deep) for key, _ in node.value]
+        twice = sorted({str(k) for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ConfigError(f"line {node.start_mark.line + 1}: {', '.join(twice)} given twice (duplicate key)")
+        return super().construct_mapping(node, deep=deep)
+
+
+def unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """`json.loads`'s object_pairs_hook that refuses a key given twice in one object."""
+    keys = [k for k, _ in pairs]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ConfigError(f"{', '.join(twice)} given twice (duplicate key)")
+    return dict(pairs)
+
+
 def read_mapping(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a YAML (.yaml/.yml) or JSON (.json) file into a dict."""
+    """Read a YAML (.yaml/.yml) or JSON (.json) file into a dict; a key given twice, binary data
+    and malformed text are ConfigErrors naming the file."""
     path = Path(path)
     if path.suffix not in (".yaml", ".yml", ".json"):
         raise ConfigError(f"{path}: unknown config file type '{path.suffix}'; allowed: .yaml, .yml, .json")
-    text = path.read_text()
     try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        text = "\x00"
+    if "\x00" in text:
+        raise ConfigError(f"{path}: not a text file (binary data); give a YAML or JSON file")
+    try:
+        data = json.loads(text, object_pairs_hook=unique_pairs) if path.suffix == ".json" \
+            else yaml.load(text, Loader=UniqueKeyLoader)  # a SafeLoader subclass: no code runs
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err
     except (json.JSONDecodeError, yaml.YAMLError) as err:
         raise ConfigError(f"{path}: not valid {path.suffix[1:].upper()}: {err}") from err
     return {} if data is None else data

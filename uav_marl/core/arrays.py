@@ -20,15 +20,16 @@ def axis_mean(x: np.ndarray, axis: int) -> np.ndarray:
 def real_array(values: object, name: str = "values") -> np.ndarray:
     """`values` as a float64 array, refusing what is not a real number.
 
-    ``np.asarray(x, dtype=float)`` would parse numeric strings ("0.5") and drop the imaginary
-    part of complex numbers; both are a TypeError here. Bools and integers are accepted.
+    ``np.asarray(x, dtype=float)`` would parse numeric strings ("0.5"), drop the imaginary part
+    of complex numbers and read booleans as 0 and 1 (a mask handed over by mistake); all three
+    are a TypeError here. Integers are accepted.
     """
     array = np.asarray(values)
     kind = array.dtype.kind
-    if kind == "O" and all(isinstance(v, numbers.Real) for v in array.flat):
+    if kind == "O" and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in array.flat):
         kind = "f"  # an object array of Python numbers
-    if kind not in "biuf":
+    if kind not in "iuf":
         example = next(iter(array.flat), None) if array.size else None
         raise TypeError(f"{name}: got {array.dtype} values (such as {example!r}); expected real numbers "
-                        "(numeric strings and complex numbers are refused)")
+                        "(numeric strings, complex numbers and booleans are refused)")
     return array.astype(np.float64, copy=False)

@@ -118,7 +118,7 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         tails.append({**key, **_train_tail(run.train_metrics())})
         code[trial.key] = code_summary(run.manifest())
     if not scores:
-        raise RuntimeError(f"{study_dir}: no trial has finished yet ({len(missing)} missing); "
+        raise ConfigError(f"{study_dir}: no trial has finished yet ({len(missing)} missing); "
                            f"continue it with `uav-marl study resume {study_dir}`")
     order = ["arm", "seed"]
     curves_frame = pd.concat(curves, ignore_index=True)[

@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from uav_marl.config import ConfigError, did_you_mean
+from uav_marl.config import ConfigError, UniqueKeyLoader, did_you_mean, unique_pairs
 from uav_marl.train.config import (
     TrainConfig,
     make_train_config,
@@ -184,6 +184,10 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "spec") -> StudySpec:
                  f"{source}: arm name {arm!r}; allowed: letters, digits, '-' and '_'")
         _require(isinstance(arm_overrides, Mapping) or arm_overrides is None,
                  f"{source}: arms.{arm}: got {arm_overrides!r}; expected a nested mapping")
+    for where, nested in [("overrides", overrides), *((f"arms.{a}", o or {}) for a, o in arms.items())]:
+        run = nested.get("run") if isinstance(nested, Mapping) else None
+        _require(not (isinstance(run, Mapping) and "seed" in run),
+                 f"{source}: {where}.run.seed: a study's seeds come from 'seeds' (it would be ignored); remove it")
     _require(len(arms) > 0 and len(seeds) > 0, f"{source}: the grid is empty ({len(arms)} arms x {len(seeds)} seeds)")
     compare = data.get("compare") or []
     pairs = []
@@ -213,23 +217,6 @@ def load_spec(spec: str | os.PathLike | Mapping[str, Any]) -> StudySpec:
     return spec_from_dict(read_spec_file(path), source=str(path))
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """A YAML loader that refuses a key given twice in one mapping (YAML keeps the last)."""
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        keys = [self.construct_object(key, deep=deep) for key, _ in node.value]
-        twice = sorted({str(k) for k in keys if keys.count(k) > 1})
-        if twice:
-            raise ConfigError(f"line {node.start_mark.line + 1}: {', '.join(twice)} given twice (duplicate arm or key)")
-        return super().construct_mapping(node, deep=deep)
-
-
-def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    keys = [k for k, _ in pairs]
-    twice = sorted({k for k in keys if keys.count(k) > 1})
-    if twice:
-        raise ConfigError(f"{', '.join(twice)} given twice (duplicate arm or key)")
-    return dict(pairs)
 
 
 def read_spec_file(path: str | os.PathLike) -> dict[str, Any]:
@@ -239,8 +226,8 @@ def read_spec_file(path: str | os.PathLike) -> dict[str, Any]:
         raise ConfigError(f"{path}: unknown spec file type '{path.suffix}'; allowed: .yaml, .yml, .json")
     try:
         text = path.read_text()
-        data = json.loads(text, object_pairs_hook=_unique_pairs) if path.suffix == ".json" \
-            else yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass: no code runs
+        data = json.loads(text, object_pairs_hook=unique_pairs) if path.suffix == ".json" \
+            else yaml.load(text, Loader=UniqueKeyLoader)  # a SafeLoader subclass: no code runs
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from err
     except (json.JSONDecodeError, yaml.YAMLError, UnicodeDecodeError) as err:

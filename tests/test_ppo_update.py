@@ -4,8 +4,10 @@ resumable exactly, and close to float32 on the same minibatch."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,7 +17,10 @@ from stable_baselines3 import PPO
 from torch import nn
 from torch.nn import functional as F
 
+from uav_marl.bench.ppo_update import SB3, VARIANTS, run_ppo_update
+from uav_marl.bench.writer import markers
 from uav_marl.config import ConfigError
+from uav_marl.study.spec import load_spec
 from uav_marl.train.algorithms import PaperPPO, build_model
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
@@ -214,3 +219,25 @@ def test_bf16_run_is_deterministic_reloads_as_bf16_and_resumes_exactly(tmp_path,
     resumed, _ = load_run_model(tmp_path / "interrupted")
     for a, b in zip(parameters(model), parameters(resumed), strict=True):
         assert torch.equal(a, b)
+
+
+def test_the_study_spec_sets_the_bf16_update_beside_comparisons_arm():
+    # Its fp32 arm is comparison's ppo_centralized (so `--reuse` finds those trials); the other arm
+    # differs only by the bf16 update with fused Adam.
+    spec = load_spec(Path(__file__).parents[1] / "examples" / "study_specs" / "ppo_update.yaml")
+    arms = {t.arm: t.config for t in spec.trials() if t.seed == 0}
+    comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}
+    assert arms["ppo_centralized"] == comparison["ppo_centralized"]
+    fp32 = arms["ppo_centralized"]
+    assert arms["ppo_centralized_bf16"] == dataclasses.replace(
+        fp32, ppo=dataclasses.replace(fp32.ppo, precision="bf16", fused_optimizer=True))
+    assert sorted(t.seed for t in spec.trials() if t.arm == "ppo_centralized") == [0, 1, 2, 3, 4]
+
+
+def test_ppo_update_benchmark_times_every_path(tmp_path):
+    out = tmp_path / "BENCHMARKS.md"
+    body = run_ppo_update(out, rollouts=1, repeats=1, preset="smoke")
+    for label in VARIANTS:
+        assert f"| {label} |" in body
+    assert f"| {SB3} | " in body and "| update | transitions/s | x reference |" in body
+    assert markers("ppo-update")[0] in out.read_text()

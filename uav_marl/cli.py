@@ -192,6 +192,9 @@ class BenchCommand:
     study extra)."""
     td3_update: bool = False
     """Instead, measure TD3 gradient updates/s of plain SB3 against our fp32 and bf16 update paths (~4 min)."""
+    ppo_update: bool = False
+    """Instead, measure PPO training transitions/s of SB3's PPO against our flat fp32 and bf16 update paths
+    (~5 min)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:
@@ -209,6 +212,10 @@ def _bench(argv: Sequence[str]) -> int:
         from uav_marl.bench.td3_update import run_td3_update
 
         print(run_td3_update(command.out))
+    elif command.ppo_update:
+        from uav_marl.bench.ppo_update import run_ppo_update
+
+        print(run_ppo_update(command.out))
     elif command.study_overhead:
         from uav_marl.study.engine import require_study_extra
 

@@ -274,6 +274,21 @@ def files_state(folder: Path) -> dict[str, tuple[int, int]]:
             for f in folder.rglob("*") if f.is_file() and f.name != "study.lock"}
 
 
+def ray_processes(study: Path) -> list[int]:
+    """Processes of the private Ray that a driver of `study` started (by its temporary folder)."""
+    import psutil
+
+    from uav_marl.study.engine import ray_temp_dir
+
+    marker = str(ray_temp_dir(study.resolve()))
+    found = []
+    for process in psutil.process_iter(["cmdline"]):
+        with contextlib.suppress(psutil.Error):
+            if marker in " ".join(process.info["cmdline"] or []):
+                found.append(process.pid)
+    return found
+
+
 def plant_payloads(study: Path, storage: Path, marker: Path) -> None:
     """A tuner.pkl payload in every place Tune's restore would read one: the study's own tune/
     folder (as an older study kept it) and each experiment the study names."""
@@ -328,6 +343,8 @@ def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
     assert all(RunDir(t.run_dir(copy)).finished() for t in trials)
     run_cli("study", "resume", str(study))
     assert not marker.exists(), "a planted tuner.pkl was loaded"
+    # Whatever the killed driver's private Ray left running, the next driver stopped it.
+    assert not ray_processes(study) and not ray_processes(copy)
     assert files_state(other) == other_files
     # Four drivers, four experiments of their own (the copy's engine.json also lists the original's first).
     names = {name for d in (study, other, copy) for name in json.loads((d / "engine.json").read_text())["experiments"]}
@@ -434,8 +451,8 @@ def test_the_long_study_is_comparison_at_ten_thousand_episodes_and_reuses_its_ce
         quick, config = comparison[trial.key], trial.config
         assert (config.run.episodes, config.run.eval_every_episodes) == (10_000, 250)
         assert config.td3.warmup_policy == "uniform" and quick.td3.warmup_policy == "aoa_follow"
-        fast = (config.td3.precision, config.td3.fused_optimizer, config.td3.flush_denormal)
-        assert fast == ("bf16", True, True)
+        exact = (config.td3.precision, config.td3.flat_update, config.td3.fused_optimizer, config.td3.flush_denormal)
+        assert exact == ("fp32", True, False, True)  # bit for bit SB3's update, on any CPU
         assert config.ppo == quick.ppo and config.env == quick.env and config.run.mode == quick.run.mode
     # Its centralized pair is the study run first, so `--reuse` of it leaves only the shared pair to train.
     digests = {training_digest(t.config) for t in long.trials()}

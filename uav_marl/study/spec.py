@@ -54,9 +54,11 @@ _LONG_OVERRIDES = {
     # Evaluations every 250 episodes are enough for the curves; a checkpoint at each of them.
     "run": {"episodes": LONG_EPISODES, "eval_every_episodes": 250, "checkpoint_every_episodes": 250},
     # The paper's uniform warm-up: aoa_follow's would hand TD3 a controller's demonstrations that PPO
-    # never gets. The fast update (bf16, fused Adam, subnormals flushed) learns as fp32 does over seeds
-    # (td3_update) and leaves the bf16 parameters bit for bit the same (the flush).
-    "td3": {"warmup_policy": "uniform", "precision": "bf16", "fused_optimizer": True, "flush_denormal": True},
+    # never gets. TD3's update is the flat fp32 one with subnormals flushed: bit for bit SB3's (tested),
+    # so the fastest exact path on every CPU. bf16 pays only where the CPU has AMX or AVX-512 BF16; on a
+    # Skylake Xeon it ran the long trial at about a tenth of its fp32 speed, and the machines this
+    # project gets differ between sessions.
+    "td3": {"warmup_policy": "uniform", "flat_update": True, "flush_denormal": True},
 }
 
 
@@ -98,7 +100,7 @@ per trial on a CPU: launch it on a cluster). ``td3_update``: centralized TD3 at 
 with SB3's fp32 update against the bf16 update with fused Adam, 5 seeds; its fp32 arm is
 `comparison`'s td3_centralized, so ``--reuse`` of a comparison study skips retraining it.
 ``long``: comparison's four arms at the paper's claim point, 10^4 episodes, with the paper's
-uniform TD3 warm-up and TD3's fast update (about 10 h on 2 cores). ``long_centralized``: its
+uniform TD3 warm-up and TD3's exact flat fp32 update (about 12 h on 2 cores). ``long_centralized``: its
 centralized pair, run first; ``long`` then starts with ``--reuse`` of it and trains the shared pair
 only. ``smoke``: seconds, for tests."""
 

@@ -133,7 +133,7 @@ class PPOConfig(Section):
     only on CPUs with bf16 matmul units (AMX, AVX-512 BF16); elsewhere it is slower (BENCHMARKS.md)."""
     flat_update: bool = False
     """Run the fp32 update with hand-written gradients through the MLPs over flat parameter buffers
-    (FlatPPOUpdate) instead of SB3's train(): the same loss and optimizer, faster. 'bf16' always runs on it."""
+    (FlatPPOUpdate) instead of SB3's train(): bit for bit the same parameters. 'bf16' always runs on it."""
     fused_optimizer: bool = False
     """Adam as torch's fused kernel (one pass over all parameters) instead of its per-tensor loop: the
     same algorithm, rounded differently."""

@@ -50,7 +50,7 @@ def test_a_key_given_twice_in_a_preset_file_is_an_error(tmp_path, name, text, ca
 def test_boolean_actions_are_refused_on_every_face():
     env = parallel_env()
     env.reset(seed=0)
-    with pytest.raises(TypeError, match="uav_0: action .* is not numeric"):
+    with pytest.raises(TypeError, match=r"uav_0: action .* is not numeric"):
         env.step({agent: np.array([True, False]) for agent in env.agents})
     world = World(make_config(), batch_size=1)
     world.reset(seed=0)

@@ -31,7 +31,8 @@ from uav_marl.config import (
 from uav_marl.config.fields import Section, bounded
 
 Precision = Literal["fp32", "bf16"]
-"""Arithmetic of TD3's hidden-to-hidden layers in the gradient update (``td3.precision``)."""
+"""Arithmetic of the hidden-to-hidden layers in TD3's and PPO's gradient updates (``td3.precision``,
+``ppo.precision``)."""
 
 
 @dataclass(frozen=True)

@@ -110,6 +110,18 @@ class ScheduledNormalNoise(ActionNoise):
         return np.random.normal(0.0, self.sigma, self.size).astype(np.float32)
 
 
+def draw_noise(action_noise: ActionNoise) -> np.ndarray:
+    """``action_noise()``, in one draw when it is SB3's VectorizedActionNoise over copies of one
+    `ScheduledNormalNoise` at one std (as the schedule sets them): numpy's legacy normal draws value
+    after value from one stream, so one (n, size) draw gives the n draws' numbers, and leaves the
+    generator as they do."""
+    noises = action_noise.noises if isinstance(action_noise, VectorizedActionNoise) else ()
+    if (noises and all(type(noise) is ScheduledNormalNoise for noise in noises)
+            and len({(noise.sigma, noise.size) for noise in noises}) == 1):
+        return np.random.normal(0.0, noises[0].sigma, (len(noises), noises[0].size)).astype(np.float32)
+    return action_noise()
+
+
 class ControllerWarmup:
     """Warm-up actions of the aoa_follow controller plus Gaussian noise, from the VecEnv's
     observations alone (every layout concatenates the UAVs' observations in agent order).
@@ -202,7 +214,7 @@ class PaperTD3(TD3):
             return actions, self.policy.scale_action(actions)
         scaled = self.policy.scale_action(self.policy.unscale_action(self.actor_output(self._last_obs)))
         if action_noise is not None:
-            scaled = np.clip(scaled + action_noise(), -1, 1)
+            scaled = np.clip(scaled + draw_noise(action_noise), -1, 1)
         return self.policy.unscale_action(scaled), scaled
 
     def actor_output(self, observations: np.ndarray) -> np.ndarray:
@@ -230,7 +242,8 @@ class PaperTD3(TD3):
         if update is None or update.policy is not self.policy or not update.is_current():
             update = self._flat_update = FlatTD3Update(self.policy, HIDDEN_DTYPES[self.precision])
         update.refresh_if_changed()  # e.g. set_parameters() loaded weights in place
-        self.policy.set_training_mode(True)
+        # No switch to training mode (SB3's walks every module, at every call): the flat update
+        # does not run the modules, and none of them acts differently in training anyway.
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         critic_losses, actor_losses = [], []
         for _ in range(gradient_steps):
@@ -260,8 +273,9 @@ class PaperTD3(TD3):
             return
         noises = (self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise)
                   else [self.action_noise])
+        sigma = self.exploration_sigma
         for noise in noises:
-            noise.sigma = self.exploration_sigma
+            noise.sigma = sigma
 
     def _on_step(self) -> None:
         super()._on_step()

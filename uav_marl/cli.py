@@ -195,6 +195,9 @@ class BenchCommand:
     ppo_update: bool = False
     """Instead, measure PPO training transitions/s of SB3's PPO against our flat fp32 and bf16 update paths
     (~5 min)."""
+    td3_loop: bool = False
+    """Instead, profile a shortened quick TD3 trial on the fast update path by part of its loop (environment,
+    acting, replay buffer, update, evaluation, checkpoints, logging) against its update alone (~10-30 min)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:
@@ -216,6 +219,10 @@ def _bench(argv: Sequence[str]) -> int:
         from uav_marl.bench.ppo_update import run_ppo_update
 
         print(run_ppo_update(command.out))
+    elif command.td3_loop:
+        from uav_marl.bench.td3_loop import run_td3_loop
+
+        print(run_td3_loop(command.out))
     elif command.study_overhead:
         from uav_marl.study.engine import require_study_extra
 

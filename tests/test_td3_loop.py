@@ -4,7 +4,6 @@ and the loop profiler (issue 23) accounts for the whole learning phase."""
 from __future__ import annotations
 
 import io
-import time
 import zipfile
 
 import numpy as np
@@ -13,10 +12,12 @@ import pytest
 import torch
 from stable_baselines3 import TD3
 from stable_baselines3.common.noise import VectorizedActionNoise
+from stable_baselines3.td3.policies import TD3Policy
 
-from uav_marl.bench.td3_loop import LEARNING, PARTS, REST, UPDATE, PartClock, instrumented, run_td3_loop
+from uav_marl.bench import td3_loop
+from uav_marl.bench.td3_loop import LEARNING, PARTS, REST, UPDATE, WARMUP, PartClock, instrumented, run_td3_loop
 from uav_marl.bench.writer import markers
-from uav_marl.train.algorithms import PaperTD3, ScheduledNormalNoise, build_model, draw_noise
+from uav_marl.train.algorithms import PaperTD3, PaperTD3Policy, ScheduledNormalNoise, build_model, draw_noise
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.runner import train
@@ -55,7 +56,8 @@ def assert_same_tensors(first, second, where=""):
 @pytest.fixture
 def sb3_per_step_path(monkeypatch):
     """PaperTD3 as it was before the loop was trimmed: acting through SB3's ``predict`` and its
-    action noise, and switching to training mode before every update."""
+    action noise, switching to training mode before every update, and its policy walking its
+    modules at every switch."""
     sample_action, update = PaperTD3._sample_action, PaperTD3.train
 
     def predict_action(self, learning_starts, action_noise=None, n_envs=1):
@@ -70,6 +72,7 @@ def sb3_per_step_path(monkeypatch):
     def use() -> None:
         monkeypatch.setattr(PaperTD3, "_sample_action", predict_action)
         monkeypatch.setattr(PaperTD3, "train", train_in_training_mode)
+        monkeypatch.setattr(PaperTD3Policy, "set_training_mode", TD3Policy.set_training_mode)
 
     return use
 
@@ -108,22 +111,39 @@ def test_the_profile_accounts_for_the_whole_learning_phase(tmp_path):
     assert markers("td3-loop")[0] in out.read_text() and "| update share of the loop (wall) |" in body
 
 
-def _busy(seconds):
-    start = time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        pass
+class FakeTime:
+    """Stands in for the module `time` in the profiler: both clocks move only when told."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    thread_time = perf_counter
 
 
-def test_the_clock_charges_each_part_without_the_parts_it_calls():
+def test_the_clock_charges_each_part_without_the_parts_it_calls(monkeypatch):
+    fake = FakeTime()
+    monkeypatch.setattr(td3_loop, "time", fake)
     clock = PartClock()
     outer, inner, update = PARTS[0], PARTS[1], next(part for part in PARTS if part.label == UPDATE)
-    timed_inner = clock.wrap(inner, lambda: _busy(0.05))
-    timed_outer = clock.wrap(outer, lambda: (_busy(0.01), timed_inner()))
-    clock.wrap(update, lambda model: None)(object())  # the first update starts the learning phase
-    timed_outer()
+    whole = next(part for part in PARTS if part.whole)
+
+    def spend(seconds):
+        fake.now += seconds
+
+    timed_inner = clock.wrap(inner, lambda: spend(2.0))
+    spend(5.0)  # the warm-up
+    clock.wrap(update, lambda model: spend(1.0))(object())  # the first update starts the learning phase
+    clock.wrap(outer, lambda: (spend(1.0), timed_inner(), spend(0.5)))()
+    clock.wrap(whole, lambda: (spend(1.0), timed_inner()))()  # keeps what it calls
+    spend(0.25)
     clock.stop()
-    assert clock.calls[LEARNING, outer.label] == clock.calls[LEARNING, inner.label] == 1
-    assert 0.01 <= clock.wall[LEARNING, outer.label] < 0.05 <= clock.wall[LEARNING, inner.label]
+    assert clock.wall == clock.cpu
+    assert clock.wall == {(WARMUP, REST): 5.0, (LEARNING, UPDATE): 1.0, (LEARNING, outer.label): 1.5,
+                          (LEARNING, inner.label): 2.0, (LEARNING, whole.label): 3.0, (LEARNING, REST): 0.25}
+    assert clock.calls[LEARNING, inner.label] == 1 and clock.calls[LEARNING, whole.label] == 1
 
 
 def test_instrumented_puts_the_originals_back_after_an_error():
@@ -151,3 +171,12 @@ def test_one_draw_of_the_vectorized_noise_is_the_per_env_draws():
     np.random.set_state(state)
     assert np.array_equal(draw_noise(noise), expected)
 
+
+def test_the_policy_switches_mode_only_when_it_changes():
+    config = make_train_config("smoke")
+    policy = build_model(config, make_vec_env(config)).policy
+    for mode in (False, False, True, True, False):
+        policy.set_training_mode(mode)
+        assert policy.training is mode
+        assert all(module.training is mode for net in (policy.actor, policy.critic) for module in net.modules())
+    assert not any(module.training for net in (policy.actor_target, policy.critic_target) for module in net.modules())

@@ -30,7 +30,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, get_args
+from typing import Any, ClassVar, get_args
 
 import numpy as np
 import torch
@@ -38,8 +38,10 @@ from stable_baselines3 import PPO, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.td3.policies import TD3Policy
 
 from uav_marl.config import EnvConfig, Registry
 from uav_marl.controllers import AoAFollow
@@ -168,6 +170,16 @@ def denormals_flushed(enabled: bool) -> Iterator[None]:
         torch.set_flush_denormal(False)
 
 
+class PaperTD3Policy(TD3Policy):
+    """SB3's TD3 policy, whose switch to training or evaluation mode does nothing when the policy is
+    in that mode already: SB3 switches before every vector step and every prediction, each time
+    walking every module of the actor and the critics (which only this switch puts in a mode)."""
+
+    def set_training_mode(self, mode: bool) -> None:
+        if mode != self.training:
+            super().set_training_mode(mode)
+
+
 class PaperTD3(TD3):
     """SB3's TD3 with the paper's decaying exploration noise (clipping comes from ClippedAdam).
 
@@ -178,6 +190,8 @@ class PaperTD3(TD3):
         flush_denormal: flush subnormal floats to zero during the gradient updates.
         warmup: the actions during the warm-up (None: SB3's uniform ones).
     """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**TD3.policy_aliases, "MlpPolicy": PaperTD3Policy}
 
     def __init__(self, *args: Any, exploration: ExplorationSchedule | None = None, precision: str = "fp32",
                  flat_update: bool = False, flush_denormal: bool = False, warmup: ControllerWarmup | None = None,

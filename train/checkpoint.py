@@ -27,6 +27,7 @@ import contextlib
 import dataclasses
 import enum
 import inspect
+import io
 import json
 import os
 import random
@@ -349,10 +350,11 @@ def _global_random_state_kept() -> Iterator[None]:
         random.setstate(states[2])
 
 
-def _pickled_entries(path: Path) -> set[str]:
-    """Names of the entries of model.zip's data that SB3 would unpickle."""
+def _pickled_entries(path: Path, data: bytes | None = None) -> set[str]:
+    """Names of the entries of model.zip's data that SB3 would unpickle (`data`: its bytes, read
+    already; else the file is read)."""
     try:
-        with zipfile.ZipFile(path) as archive:
+        with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as archive:
             data = json.loads(archive.read("data").decode())
     except (zipfile.BadZipFile, KeyError, OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise CheckpointError(f"{path}: not a stable-baselines3 model file ({err})") from err
@@ -363,16 +365,17 @@ def _pickled_entries(path: Path) -> set[str]:
 
 def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
                sb3_state: dict[str, Any] | None = None,
-               exploration: ExplorationSchedule | None = None) -> BaseAlgorithm:
+               exploration: ExplorationSchedule | None = None, data: bytes | None = None) -> BaseAlgorithm:
     """Load an SB3 model of `config`'s algorithm without unpickling anything in the file.
 
     Every entry SB3 would unpickle is replaced (``custom_objects``) by its value rebuilt from
     the config: a template model from `build_model` on a throwaway env supplies classes,
     spaces, schedules and noise; `sb3_state` the attributes that change while training (from
     a checkpoint; None: a model for prediction only). A file with any other pickled entry is
-    refused. With `venv`, the model is bound to it for training.
+    refused. With `venv`, the model is bound to it for training. With `data` (the file's bytes,
+    read and checked already) the model is loaded from memory; `path` then only names it.
     """
-    pickled = _pickled_entries(path)
+    pickled = _pickled_entries(path, data)
     template_config = config
     if venv is None and config.run.algo == "td3":  # prediction only: the template needs no big buffer
         template_config = dataclasses.replace(config, td3=dataclasses.replace(config.td3,
@@ -398,7 +401,8 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
         custom["exploration"] = exploration
     kwargs: dict[str, Any] = {"env": venv, "force_reset": False} if venv is not None else {}
     try:
-        model = algorithm_class(config.run.algo).load(path, device="cpu", custom_objects=custom, **kwargs)
+        model = algorithm_class(config.run.algo).load(path if data is None else io.BytesIO(data), device="cpu",
+                                                      custom_objects=custom, **kwargs)
     except (ValueError, KeyError, RuntimeError) as err:
         raise CheckpointError(f"{path}: cannot be loaded as a {config.run.algo} model of this run "
                               f"({str(err).splitlines()[0]})") from err
@@ -410,12 +414,17 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
 
 def load_run(run_dir: str | os.PathLike) -> tuple[BaseAlgorithm, TrainConfig, dict[str, str]]:
     """The run's final model (or its latest valid checkpoint's), its config, and where the
-    model came from ({"run", "model", "model_sha256"}), verified and loaded without unpickling."""
+    model came from ({"run", "model", "model_sha256"}), verified and loaded without unpickling.
+
+    The model is read whole and checked before it is loaded (`RunDir.read_model`), so a run
+    that is training gives a consistent checkpoint: one its trainer prunes or re-saves meanwhile
+    is chosen again from the new manifest."""
     run = RunDir(run_dir).check_run()
     config = run.config()
-    path, digest = run.model_file()
-    source = {"run": str(run.path.resolve()), "model": str(path.relative_to(run.path)), "model_sha256": digest}
-    return load_model(path, config), config, source
+    model = run.read_model()
+    source = {"run": str(run.path.resolve()), "model": str(model.path.relative_to(run.path)),
+              "model_sha256": model.sha256}
+    return load_model(model.path, config, data=model.data), config, source
 
 
 # --- checkpoints --------------------------------------------------------------------------------------

@@ -21,6 +21,13 @@ Guarantees kept here: one writer at a time (`RunDir.lock`, an exclusive OS lock 
 files are written with the permissions the umask gives (`uav_marl.config.atomic_write_text`
 creates its temporary file as any writer would); readers raise one-line `RunDirError`s that
 name the directory and the fix.
+
+Nothing outside the run directory is deleted: a checkpoint name is ``ckpt_`` and digits, a folder
+directly under ``checkpoints/`` (`check_checkpoint_name`; a manifest naming anything else, such as
+``../../x`` or an absolute path, is refused when it is read), `RunDir.remove_checkpoint` unlinks a
+symlink rather than following it, and the writer who takes the lock removes what a writer killed
+mid-checkpoint left in ``checkpoints/`` (`RunDir.tidy_checkpoints`), only names of the project's
+own. Readers of a run that is training get a consistent model (`RunDir.read_model`).
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ import hashlib
 import json
 import logging
 import os
+import re
+import shutil
 import socket
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -65,6 +74,26 @@ class CheckpointError(RunDirError, RuntimeError):
 class LegacyCheckpointError(CheckpointError):
     """A checkpoint of an older uav-marl whose state is a pickle: refused, as loading it would
     run code from the file. The run must be trained again (from the same seed it is the same run)."""
+
+
+CHECKPOINT_NAME = re.compile(r"ckpt_[0-9]{9,}")
+"""The names `RunDir.checkpoint_name` gives: the only checkpoint names a manifest may hold."""
+CHECKPOINT_LEFTOVER = re.compile(r"\.(ckpt_[0-9]{9,})\.(tmp|old)")
+"""`CheckpointDir.staging` and `CheckpointDir.aside` names: what a checkpoint write killed midway leaves."""
+FILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+"""A plain file name (no separator, not '.' or '..', not hidden): the files a manifest may list."""
+MODEL_READ_ATTEMPTS = 5
+"""How often `RunDir.read_model` chooses again when the training run moved on while it read."""
+
+
+def check_checkpoint_name(name: Any) -> str:
+    """`name` if it is a checkpoint name uav-marl writes (``ckpt_`` and digits: a folder directly
+    under checkpoints/), else a CheckpointError: a path of any other shape must never be opened
+    or deleted."""
+    if not isinstance(name, str) or not CHECKPOINT_NAME.fullmatch(name):
+        raise CheckpointError(f"checkpoint name {name!r} is not one uav-marl writes (ckpt_ and the episode count, "
+                              "a folder directly under checkpoints/)")
+    return name
 
 
 def sha256(path: str | os.PathLike) -> str:
@@ -128,6 +157,16 @@ class CheckpointDir:
     def aside(self) -> CheckpointDir:
         """Where an older checkpoint of the same name waits while this one replaces it."""
         return CheckpointDir(self.path.with_name(f".{self.name}.old"))
+
+
+@dataclass(frozen=True)
+class ModelCopy:
+    """A run's model read whole into memory (`RunDir.read_model`): its bytes match `sha256`."""
+
+    path: Path
+    """Where it was read from (final_model.zip or a checkpoint's model.zip)."""
+    data: bytes
+    sha256: str
 
 
 @dataclass(frozen=True)
@@ -217,7 +256,8 @@ class RunDir:
         return self.path / "checkpoints"
 
     def checkpoint_dir(self, name: str) -> Path:
-        return self.checkpoints_dir / name
+        """checkpoints/<name>; a CheckpointError unless `name` is a checkpoint name uav-marl writes."""
+        return self.checkpoints_dir / check_checkpoint_name(name)
 
     def checkpoint(self, name: str) -> CheckpointDir:
         """The files of checkpoint `name`."""
@@ -263,6 +303,17 @@ class RunDir:
             raise NotARunError(f"{self.path}: not a run directory (no manifest.json); {hint}")
         return self
 
+    @staticmethod
+    def containing(path: str | os.PathLike) -> RunDir | None:
+        """The run directory `path` is or lies in (None: none): the nearest folder at or above it
+        with config.yaml and either manifest.json or run.lock (a run before its first checkpoint)."""
+        resolved = Path(path).resolve()
+        for folder in (resolved, *resolved.parents):
+            run = RunDir(folder)
+            if run.exists() and (run.is_run() or run.lock_file.exists()):
+                return run
+        return None
+
     def check_new(self) -> None:
         """Raise unless a fresh run may start here: the path is new, an empty directory, or a
         run that never reached its first checkpoint (it starts over; nothing is lost)."""
@@ -281,16 +332,47 @@ class RunDir:
 
     def manifest(self) -> dict[str, Any]:
         """The manifest (a one-line error naming the directory if it is missing or unreadable)."""
+        return self._parse_manifest(self._manifest_bytes())
+
+    def _manifest_bytes(self) -> bytes:
         self.check_run()
         try:
-            data = json.loads(self.manifest_file.read_text())
+            return self.manifest_file.read_bytes()
         except OSError as err:
             raise CheckpointError(f"{self.manifest_file}: cannot be read ({err.strerror})") from err
+
+    def _parse_manifest(self, raw: bytes) -> dict[str, Any]:
+        try:
+            data = json.loads(raw)
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
             raise CheckpointError(f"{self.manifest_file}: unreadable manifest (not valid JSON: {err})") from err
         if not isinstance(data, dict) or not isinstance(data.get("checkpoints", []), list):
             raise CheckpointError(f"{self.manifest_file}: not a uav-marl manifest")
+        self._check_manifest_names(data)
         return data
+
+    def _check_manifest_names(self, data: dict[str, Any]) -> None:
+        """Refuse a manifest naming any path but its own checkpoint folders and plain file names:
+        pruning deletes the folders it names, so ``../../x`` or ``/x`` must never get that far."""
+        edited = "the manifest was edited; restore it, or train the run again"
+        for entry in data.get("checkpoints", []):
+            if not isinstance(entry, dict) or not isinstance(entry.get("files"), dict):
+                raise CheckpointError(f"{self.manifest_file}: not a uav-marl manifest (a checkpoint entry without "
+                                      "its files)")
+            try:
+                check_checkpoint_name(entry.get("name"))
+            except CheckpointError as err:
+                raise CheckpointError(f"{self.manifest_file}: {err}; {edited}") from None
+            for file, digest in entry["files"].items():
+                if not FILE_NAME.fullmatch(file) or not isinstance(digest, str):
+                    raise CheckpointError(f"{self.manifest_file}: checkpoint {entry['name']} lists {file!r}, not a "
+                                          f"plain file name of the checkpoint; {edited}")
+        final = data.get("final_model")
+        if final is not None and (not isinstance(final, dict) or not isinstance(final.get("file"), str)
+                                  or not FILE_NAME.fullmatch(final["file"])
+                                  or not isinstance(final.get("sha256"), str)):
+            raise CheckpointError(f"{self.manifest_file}: final_model {final!r} is not a plain file of the run "
+                                  f"with its checksum; {edited}")
 
     def write_manifest(self, manifest: dict[str, Any]) -> None:
         """Atomically write the manifest."""
@@ -364,10 +446,10 @@ class RunDir:
         raise CheckpointError(f"{self.path}: no valid checkpoint to resume from"
                               + (": " + "; ".join(problems) if problems else " (none was written)"))
 
-    def model_file(self) -> tuple[Path, str]:
+    def model_file(self, manifest: dict[str, Any] | None = None) -> tuple[Path, str]:
         """The model a user of this run gets (final model, else the latest valid checkpoint's),
         verified against the manifest; returns (path, sha256)."""
-        manifest = self.manifest()
+        manifest = self.manifest() if manifest is None else manifest
         final = manifest.get("final_model")
         if manifest.get("finished") and final:
             path = self.path / final["file"]
@@ -377,6 +459,85 @@ class RunDir:
         entry = self.latest_valid_checkpoint(manifest)
         checkpoint = self.checkpoint(entry["name"])
         return checkpoint.model_file, entry["files"][checkpoint.model_file.name]
+
+    def read_model(self) -> ModelCopy:
+        """The model a user of this run gets (as `model_file`), read whole into memory and
+        checked against the manifest: a consistent copy even while the run trains.
+
+        A reader cannot take the lock a training run holds throughout; it relies on the
+        trainer's order instead: a checkpoint is complete and renamed into place before the
+        manifest names it, and pruned only after the manifest stopped naming it. So when the
+        chosen model is gone (pruned) or holds other bytes (re-saved) by the time it is read,
+        the manifest has changed, and the model is chosen again from the new one. When the
+        manifest did not change, the run itself is damaged: that CheckpointError is raised.
+        """
+        for _ in range(MODEL_READ_ATTEMPTS):
+            raw = self._manifest_bytes()
+            try:
+                path, digest = self.model_file(self._parse_manifest(raw))
+                data = path.read_bytes()
+            except FileNotFoundError as err:
+                problem = CheckpointError(f"{err.filename}: missing")
+            except CheckpointError as err:
+                problem = err
+            else:
+                if hashlib.sha256(data).hexdigest() == digest:
+                    return ModelCopy(path, data, digest)
+                problem = CheckpointError(f"{path}: corrupted (checksum differs from the manifest)")
+            if self._manifest_bytes() == raw:
+                raise problem  # the manifest stood still while the model was chosen and read: the run is damaged
+        raise CheckpointError(f"{self.path}: the run moved on {MODEL_READ_ATTEMPTS} times while its model was being "
+                              "read; try again")
+
+    def remove_checkpoint(self, name: str) -> None:
+        """Delete checkpoints/<name> (a checkpoint name uav-marl writes): a folder is removed
+        with its files, a symlink there is unlinked and never followed."""
+        _remove(self.checkpoint_dir(name))
+
+    def tidy_checkpoints(self) -> list[str]:
+        """Remove what a writer killed mid-checkpoint left in checkpoints/; returns the names.
+
+        Only the lock holder calls this (`lock` does), so no writer is active. Only the project's
+        own names are touched, and only inside checkpoints/ (nothing when it is a symlink, or
+        when the manifest is missing or unreadable): ``ckpt_*`` folders the manifest does not
+        name (renamed into place just before a kill, or pruned halfway), ``.ckpt_*.tmp``
+        (a checkpoint being written). ``.ckpt_*.old`` (the previous checkpoint of a name being
+        re-saved) is put back when it is the copy the manifest records, else removed.
+        """
+        folder = self.checkpoints_dir
+        if folder.is_symlink() or not folder.is_dir() or not self.is_run():
+            return []
+        try:
+            entries = {entry["name"]: entry for entry in self.manifest().get("checkpoints", [])}
+        except RunDirError:
+            return []  # never delete on a manifest that cannot be trusted; the resume says what is wrong
+        removed = []
+        for path in sorted(folder.iterdir()):
+            leftover = CHECKPOINT_LEFTOVER.fullmatch(path.name)
+            try:
+                if CHECKPOINT_NAME.fullmatch(path.name):
+                    if path.name in entries:
+                        continue
+                elif leftover is not None and leftover.group(2) == "old" and leftover.group(1) in entries:
+                    entry = entries[leftover.group(1)]
+                    target = self.checkpoint_dir(entry["name"])
+                    if not _verifies(target, entry["files"]) and _verifies(path, entry["files"]) \
+                            and not path.is_symlink():
+                        _remove(target)
+                        os.replace(path, target)
+                        logger.warning(f"{self.path}: checkpoint {target.name} was being re-saved when its writer "
+                                       f"stopped; put back the copy the manifest records")
+                        continue
+                elif leftover is None:
+                    continue  # not a name of ours: left alone
+                _remove(path)
+                removed.append(path.name)
+            except OSError as err:
+                logger.warning(f"{path}: left by an interrupted checkpoint write; could not remove it ({err})")
+        if removed:
+            logger.warning(f"{self.path}: removed what an interrupted checkpoint write left in checkpoints/: "
+                           f"{', '.join(removed)}")
+        return removed
 
     # --- the writer lock --------------------------------------------------------------------------
 
@@ -393,7 +554,8 @@ class RunDir:
         """Hold the run directory's exclusive lock for the block, or raise RunLockedError at once.
 
         The lock is an OS file lock (flock through `filelock`): the OS releases it when the
-        holder exits or dies, so a lock left by a killed process never blocks.
+        holder exits or dies, so a lock left by a killed process never blocks. Whoever takes it
+        first clears what a killed writer left half-written in checkpoints/ (`tidy_checkpoints`).
         """
         self.path.mkdir(parents=True, exist_ok=True)
         lock = filelock.FileLock(self.lock_file, timeout=0, thread_local=False)
@@ -406,6 +568,7 @@ class RunDir:
             started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
             write_text(self.lock_info_file, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
                                                         "started": started, "command": command}) + "\n")
+            self.tidy_checkpoints()  # the previous writer is gone: clear what it left half-written
             yield
         finally:
             with contextlib.suppress(OSError):
@@ -433,3 +596,19 @@ def verify_files(folder: Path, checksums: dict[str, str]) -> None:
         if actual != expected:
             raise CheckpointError(f"checkpoint {folder.name}: {name} is corrupted or truncated "
                                   f"(sha256 {actual[:12]}..., manifest says {expected[:12]}...)")
+
+
+def _verifies(folder: Path, checksums: dict[str, str]) -> bool:
+    try:
+        verify_files(folder, checksums)
+    except CheckpointError:
+        return False
+    return True
+
+
+def _remove(path: Path) -> None:
+    """Remove a file, a folder with its contents, or a symlink (unlinked, never followed)."""
+    if path.is_symlink() or path.is_file():
+        path.unlink()
+    elif path.is_dir():
+        shutil.rmtree(path)

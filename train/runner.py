@@ -18,7 +18,6 @@ import logging
 import math
 import os
 import platform
-import shutil
 import signal
 import subprocess
 import sys
@@ -374,9 +373,8 @@ class Trainer:
         self.manifest["config_sha256"] = digest
         self.run.write_manifest(self.manifest)
         for entry in dropped:
-            old = self.run.checkpoint_dir(entry["name"])
-            if old.exists():
-                shutil.rmtree(old)
+            if os.path.lexists(self.run.checkpoint_dir(entry["name"])):
+                self.run.remove_checkpoint(entry["name"])  # a symlink there is unlinked, never followed
 
     def _install_interrupt_handler(self) -> Any:
         if threading.current_thread() is not threading.main_thread():

@@ -7,11 +7,18 @@ evaluation seed, so every policy meets exactly the same episodes.
 An evaluation cannot mislabel: every policy has one label (a mapping key; no '/' in it), a
 scenario, wind or speed given twice is an error, and `EvaluationDir` records where each
 trained policy came from (its run and model checksum), which the report checks.
+
+Re-evaluating into a folder replaces the earlier evaluation whole: evaluation.json is written
+last and records the checksum of every file of this evaluation, an earlier evaluation's files
+that this one does not write (a sweep.csv before ``--no-sweep``) are removed, and nothing else
+in the folder is touched. A reader refuses files that differ from the record (an interrupted
+evaluation, or an edited or truncated file).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -78,6 +85,15 @@ class Trajectory:
     move: np.ndarray | None = None
     """(T + 1, D, 2) the commanded moves (m) the World recorded, zero at t = 0; None in files saved
     before it was kept"""
+
+
+def sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def check_count(name: str, value: Any, minimum: int = 1) -> int:
@@ -280,6 +296,13 @@ class EvaluationDir:
     def trajectories_file(self) -> Path:
         return self.path / "trajectories.npz"
 
+    @property
+    def outputs(self) -> tuple[Path, ...]:
+        """Every file an evaluation writes here, evaluation.json last: the only files a new
+        evaluation into this folder replaces or removes."""
+        return (self.episodes_csv, self.summary_csv, self.summary_md, self.summary_eval_csv, self.sweep_csv,
+                self.trajectories_file, self.info_file)
+
     def is_evaluation(self) -> bool:
         return self.info_file.is_file()
 
@@ -310,7 +333,40 @@ class EvaluationDir:
             raise ConfigError(f"{self.info_file}: unreadable ({str(err).splitlines()[0]}); evaluate again") from err
         if not isinstance(info, dict):
             raise ConfigError(f"{self.info_file}: not written by uav-marl evaluate")
+        if info.get("incomplete"):
+            raise ConfigError(f"{self.path}: an evaluation was being written here when it stopped; evaluate again")
+        self._verify(info.get("files"))
         return info
+
+    def _verify(self, files: Any) -> None:
+        """Check the files evaluation.json records (None: written before it recorded them)."""
+        if files is None:
+            return
+        names = {path.name for path in self.outputs}
+        if not isinstance(files, dict) or not all(name in names and isinstance(d, str) for name, d in files.items()):
+            raise ConfigError(f"{self.info_file}: not written by uav-marl evaluate (unknown files recorded)")
+        for name, digest in files.items():
+            path = self.path / name
+            if not path.is_file():
+                raise ConfigError(f"{self.path}: {name} of this evaluation is missing; evaluate again")
+            if sha256(path) != digest:
+                raise ConfigError(f"{path}: differs from what the evaluation wrote (edited, truncated, or left by an "
+                                  "interrupted evaluation); evaluate again")
+
+    def written_before(self) -> set[str]:
+        """The files an earlier evaluation here wrote (all an evaluation writes, where its
+        evaluation.json does not record them): the only ones a new evaluation may remove."""
+        names = {path.name for path in self.outputs} - {self.info_file.name}
+        try:
+            files = json.loads(self.info_file.read_text()).get("files")
+        except (OSError, ValueError, AttributeError):
+            return names if self.is_evaluation() else set()
+        return names & set(files) if isinstance(files, (dict, list)) else names
+
+    def _recorded(self) -> set[str] | None:
+        """The names evaluation.json records (None: an evaluation written before it recorded them)."""
+        files = self.info().get("files")
+        return None if files is None else set(files)
 
     def _frame(self, path: Path) -> pd.DataFrame:
         try:
@@ -322,7 +378,11 @@ class EvaluationDir:
         return self._frame(self.summary_eval_csv)
 
     def sweep(self) -> pd.DataFrame | None:
-        return self._frame(self.sweep_csv) if self.sweep_csv.exists() else None
+        """The wind sweep, or None when this evaluation ran none (a sweep.csv that it does not
+        record is not this evaluation's)."""
+        recorded = self._recorded()
+        present = self.sweep_csv.exists() if recorded is None else self.sweep_csv.name in recorded
+        return self._frame(self.sweep_csv) if present else None
 
     def trajectories(self) -> dict[str, dict[str, Trajectory]]:
         if not self.trajectories_file.is_file():
@@ -331,16 +391,41 @@ class EvaluationDir:
 
 
 def save_evaluation(out: str | os.PathLike, episodes: pd.DataFrame, summary: pd.DataFrame,
-                    sweep: pd.DataFrame | None, info: Mapping[str, Any]) -> Path:
-    """Write episodes.csv, summary.csv, summary.md, sweep.csv and evaluation.json into `out`."""
+                    sweep: pd.DataFrame | None, info: Mapping[str, Any], overall: pd.DataFrame | None = None,
+                    trajectories: Mapping[str, Mapping[str, Trajectory]] | None = None) -> Path:
+    """Write episodes.csv, summary.csv, summary.md, sweep.csv, summary_eval_scenarios.csv,
+    trajectories.npz (those given) and evaluation.json into `out`.
+
+    An earlier evaluation there is replaced whole: first evaluation.json says an evaluation is
+    being written (a reader refuses the folder until it is done), then the files are written,
+    the earlier evaluation's files that this one does not write are removed (`written_before`),
+    and evaluation.json is written last with the checksum of every file. Nothing else in the
+    folder is touched.
+    """
     folder = EvaluationDir(out)
+    folder.check_new()
+    written = [folder.episodes_csv, folder.summary_csv, folder.summary_md]
+    written += [path for path, value in ((folder.sweep_csv, sweep), (folder.summary_eval_csv, overall),
+                                         (folder.trajectories_file, trajectories)) if value is not None]
+    previous = folder.written_before()
     folder.path.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(folder.info_file, json.dumps({"incomplete": True, "files": sorted(
+        previous | {path.name for path in written})}) + "\n")
     write_frame(episodes, folder.episodes_csv)
     write_frame(summary, folder.summary_csv)
     atomic_write_text(folder.summary_md, markdown_summary(summary) + "\n")
     if sweep is not None:
         write_frame(sweep, folder.sweep_csv)
-    atomic_write_text(folder.info_file, json.dumps(dict(info), indent=2, default=str) + "\n")
+    if overall is not None:
+        write_frame(overall, folder.summary_eval_csv)
+    if trajectories is not None:
+        save_trajectories(folder.trajectories_file, trajectories)
+    for name in sorted(previous - {path.name for path in written}):
+        stale = folder.path / name
+        if stale.is_symlink() or stale.is_file():
+            stale.unlink()  # the earlier evaluation's, which this one did not write
+    files = {path.name: sha256(path) for path in written}
+    atomic_write_text(folder.info_file, json.dumps({**dict(info), "files": files}, indent=2, default=str) + "\n")
     return folder.path
 
 
@@ -413,14 +498,11 @@ def run_evaluation(policies: Mapping[str, Policy], config: EnvConfig, algorithms
                         by=("policy", "wind"))
     sweep = pd.concat(sweeps, ignore_index=True) if sweeps else None
     runs = {label: dict(policy.source) for label, policy in policies.items() if getattr(policy, "source", None)}
-    save_evaluation(folder.path, episodes_frame, summary, sweep, {
+    return save_evaluation(folder.path, episodes_frame, summary, sweep, {
         "targets": list(targets) or list(policies), "labels": list(policies), "runs": runs,
         "algorithms": dict(algorithms), "scenarios": list(scenarios),
         "winds": list(winds), "episodes": episodes, "seed": seed, "sweep_speeds": list(sweep_speeds),
-        "sweep_episodes": sweep_episodes, "env": config_to_dict(config)})
-    write_frame(overall, folder.summary_eval_csv)
-    save_trajectories(folder.trajectories_file, trajectories)
-    return folder.path
+        "sweep_episodes": sweep_episodes, "env": config_to_dict(config)}, overall, trajectories)
 
 
 __all__ = [

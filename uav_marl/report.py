@@ -6,11 +6,17 @@ atomically; `build_report` writes them with a ``report.md`` that links them.
 `report_from_folders` refuses an evaluation that did not evaluate the runs it is given (it
 compares the runs' model checksums with those the evaluation recorded), so curves and table
 rows cannot come from different runs.
+
+A report folder is marked by ``report.json`` (which files the report wrote): ``--out`` must be
+new, empty, or such a folder, and never inside a run directory. Writing a report there replaces
+the earlier one's files and removes those this one does not write; other files are left alone.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -34,6 +40,46 @@ FIGURE_SIZE = (8.0, 6.0)
 DPI = 100
 RESILIENCE_REFERENCE = "hover_oracle"
 """The policy the wind-resilience figure measures the others against."""
+REPORT_INFO = "report.json"
+"""Marks a folder as a report of `build_report` and lists the files it wrote."""
+REPORT_WRITER = "uav-marl report"
+REPORT_FILE = re.compile(r"(report|comparison)\.md|[A-Za-z0-9_][A-Za-z0-9_.-]*\.png")
+"""The names of the files a report writes (besides report.json): the only ones it removes."""
+
+
+def _report_files(out: Path) -> set[str] | None:
+    """The files the report in `out` recorded (None: `out` holds no report of ours)."""
+    try:
+        info = json.loads((out / REPORT_INFO).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict) or info.get("written_by") != REPORT_WRITER or not isinstance(info.get("files"), list):
+        return None
+    return {name for name in info["files"] if isinstance(name, str) and REPORT_FILE.fullmatch(name)}
+
+
+def check_report_out(out: str | os.PathLike) -> set[str]:
+    """Raise unless a report may be written into `out`: a new or empty folder, or an earlier
+    report (its files are returned), not inside a run directory."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: is a file; choose a folder for the report")
+    run = RunDir.containing(out)
+    if run is not None:
+        raise ConfigError(f"{out}: is inside the run directory {run.path}; write the report outside run directories "
+                          "(a run directory holds only what its training writes)")
+    if not out.is_dir() or not any(out.iterdir()):
+        return set()
+    previous = _report_files(out)
+    if previous is None:
+        raise ConfigError(f"{out}: exists and holds other files, not a report of uav-marl report (no {REPORT_INFO}); "
+                          "choose a new or empty folder")
+    return previous
+
+
+def _record_report(out: Path, files: Sequence[str]) -> None:
+    atomic_write_text(out / REPORT_INFO, json.dumps({"written_by": REPORT_WRITER, "files": sorted(files)},
+                                                    indent=2) + "\n")
 
 
 def save_figure(figure: Figure, path: str | os.PathLike) -> Path:
@@ -208,8 +254,13 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
                  summary: pd.DataFrame, algorithms: Mapping[str, str],
                  trajectories: Mapping[str, Mapping[str, Trajectory]], sweep: pd.DataFrame | None,
                  notes: Sequence[str] = ()) -> Path:
-    """Write every figure and ``report.md`` into `out`; returns the report's path."""
+    """Write every figure and ``report.md`` into `out`; returns the report's path.
+
+    `out` is new, empty or an earlier report (`check_report_out`): report.json is written first
+    (so that an interrupted report is still known as one), the earlier report's files that this
+    one does not write are removed, and report.json is written again last, listing this one's."""
     out = Path(out)
+    previous = check_report_out(out)
     figures = {"fig1_wind_profiles.png": wind_figure(config)}
     if runs:
         figures["fig2_training.png"] = training_figure(runs)
@@ -217,6 +268,9 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
         figures[f"trajectories_{scenario}.png"] = trajectory_figure(by_policy, config, scenario)
     if sweep is not None and len(sweep):
         figures["wind_resilience.png"] = sweep_figure(sweep)
+    files = [*figures, "comparison.md", "report.md"]
+    out.mkdir(parents=True, exist_ok=True)
+    _record_report(out, sorted(previous | set(files)))
     for name, figure in figures.items():
         save_figure(figure, out / name)
     table = comparison_table(summary, algorithms)
@@ -231,6 +285,11 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
         sections += [f"## {caption}", "", f"![{name}]({name})", ""]
     report = out / "report.md"
     atomic_write_text(report, "\n".join(sections))
+    for name in sorted(previous - set(files)):  # the earlier report's, which this one did not write
+        stale = out / name
+        if stale.is_symlink() or stale.is_file():
+            stale.unlink()
+    _record_report(out, files)
     return report
 
 
@@ -243,7 +302,7 @@ def _label(config: TrainConfig, modes: set[str]) -> str:
 def evaluated_label(run: RunDir, info: Mapping[str, Any], evaluation: EvaluationDir) -> str:
     """The label under which `evaluation` evaluated `run`'s current model, or a one-line
     ConfigError: the report must not put curves of one run next to table rows of another."""
-    _, digest = run.model_file()
+    digest = run.read_model().sha256
     recorded = info.get("runs")
     if not isinstance(recorded, dict):
         raise ConfigError(f"{evaluation.path} does not record which runs it evaluated (an older uav-marl wrote it); "
@@ -261,13 +320,13 @@ def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.P
 
     Raises:
         ConfigError: (one line) the evaluation or a run is missing or unreadable, a run is
-            given twice, or the evaluation did not evaluate a given run's model.
+            given twice, the evaluation did not evaluate a given run's model, or `out` is a
+            file, a folder holding other files than an earlier report, or inside a run directory.
     """
     folder = EvaluationDir(evaluation).check()
     info = folder.info()
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: is a file; choose a folder for the report")
+    check_report_out(out)
     run_dirs = [RunDir(r).check_run() for r in runs]
     resolved = [r.path.resolve() for r in run_dirs]
     twice = sorted({str(r) for r in resolved if resolved.count(r) > 1})

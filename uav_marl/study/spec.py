@@ -188,7 +188,8 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "spec") -> StudySpec:
                  f"{source}: arms.{arm}: got {arm_overrides!r}; expected a nested mapping")
     for where, nested in [("overrides", overrides), *((f"arms.{a}", o or {}) for a, o in arms.items())]:
         run = nested.get("run") if isinstance(nested, Mapping) else None
-        _require(not (isinstance(run, Mapping) and "seed" in run),
+        # Only a seed equal to the study's one seed would not be silently replaced (a whole config as an arm).
+        _require(not (isinstance(run, Mapping) and "seed" in run and list(seeds) != [run["seed"]]),
                  f"{source}: {where}.run.seed: a study's seeds come from 'seeds' (it would be ignored); remove it")
     _require(len(arms) > 0 and len(seeds) > 0, f"{source}: the grid is empty ({len(arms)} arms x {len(seeds)} seeds)")
     compare = data.get("compare") or []

@@ -43,3 +43,15 @@ def test_without_a_radius_nothing_changes():
     metrics = EpisodeMetrics(make_config().metrics)
     metrics.add(fake_step([1.0], [[0.0, 0.0]]))
     assert set(metrics.means()) == {"reward", "r_fair", "sum_throughput_mbps"}
+
+
+def test_hover_oracle_reaches_about_22_once_on_station():
+    from uav_marl.controllers import make_controller
+    from uav_marl.evaluation import run_episodes
+
+    config = make_config()
+    rows, _ = run_episodes(make_controller("hover_oracle", config), config, "eval-a", 2, seed=0)
+    for row in rows:
+        # Arrival takes a while from the evaluation starts, so the whole-episode mean is lower.
+        assert 0 < row["arrival_step"] < config.episode.max_steps
+        assert 21.0 < row["r_fair_on_station"] < 23.0 and row["r_fair"] < row["r_fair_on_station"]

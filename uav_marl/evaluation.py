@@ -136,7 +136,7 @@ def run_episodes(policy: Policy, config: EnvConfig, scenario: str, episodes: int
     world = World(cfg, batch_size=check_count("episodes", episodes))
     step = world.reset(seed=seed)
     policy.reset(world)
-    metrics = EpisodeMetrics(cfg.metrics, detailed=True)
+    metrics = EpisodeMetrics(cfg.metrics, detailed=True, station_radius=cfg.hotspots.radius)
     steps, actions = [step], []
     while not step.truncated:
         action = policy.act(step)

@@ -55,9 +55,9 @@ def assert_same_tensors(first, second, where=""):
 
 @pytest.fixture
 def sb3_per_step_path(monkeypatch):
-    """PaperTD3 as it was before the loop was trimmed: acting through SB3's ``predict`` and its
-    action noise, switching to training mode before every update, and its policy walking its
-    modules at every switch."""
+    """PaperTD3 as it was before the loop was trimmed: acting and evaluating through SB3's
+    ``predict``, drawing its action noise per env, switching to training mode before every update,
+    and its policy walking its modules at every switch."""
     sample_action, update = PaperTD3._sample_action, PaperTD3.train
 
     def predict_action(self, learning_starts, action_noise=None, n_envs=1):
@@ -73,6 +73,7 @@ def sb3_per_step_path(monkeypatch):
         monkeypatch.setattr(PaperTD3, "_sample_action", predict_action)
         monkeypatch.setattr(PaperTD3, "train", train_in_training_mode)
         monkeypatch.setattr(PaperTD3Policy, "set_training_mode", TD3Policy.set_training_mode)
+        monkeypatch.setattr(PaperTD3, "predict", TD3.predict)
 
     return use
 
@@ -91,13 +92,17 @@ def test_the_trimmed_loop_trains_bit_for_bit_as_sb3s_per_step_path(tmp_path, sb3
     assert_same_tensors(saved_state(ours), saved_state(reference))
 
 
-def test_actor_output_is_what_predict_computes():
+def test_predict_on_a_batch_is_sb3s_predict():
     config = make_train_config("smoke", td3__warmup_steps=8)
     model = build_model(config, make_vec_env(config))
     model.learn(16, progress_bar=False)
     observations = model._last_obs
-    assert np.array_equal(model.policy.unscale_action(model.actor_output(observations)),
-                          model.predict(observations, deterministic=True)[0])
+    wide = np.repeat(observations, 2, axis=1)[:, ::2]  # the same values, not contiguous
+    for batch in (observations, observations.astype(np.float64), wide, observations[:1]):
+        ours, state = model.predict(batch, deterministic=True)
+        assert state is None and np.array_equal(ours, TD3.predict(model, batch, deterministic=True)[0])
+    single = observations[0]  # not a batch: SB3's path
+    assert np.array_equal(model.predict(single)[0], TD3.predict(model, single)[0])
 
 
 def test_the_profile_accounts_for_the_whole_learning_phase(tmp_path):

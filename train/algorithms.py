@@ -151,9 +151,15 @@ PRECISIONS: tuple[str, ...] = get_args(Precision)
 HIDDEN_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
+SUBNORMAL = 1e-310
+"""A subnormal double (the smallest normal one is about 2.2e-308)."""
+
+
 def flushes_denormals() -> bool:
-    """Whether this thread's CPU now flushes subnormal floats to zero (torch has no getter)."""
-    return torch.tensor(1e-40, dtype=torch.float32).item() == 0.0
+    """Whether this thread's CPU now flushes subnormal floats to zero (torch has no getter): the
+    mode is the thread's floating-point unit's, so Python's own float arithmetic flushes too, and a
+    subnormal times one is zero (checked with no tensor: two ATen calls at every update cost more)."""
+    return SUBNORMAL * 1.0 == 0.0
 
 
 @contextlib.contextmanager
@@ -231,13 +237,23 @@ class PaperTD3(TD3):
             scaled = np.clip(scaled + draw_noise(action_noise), -1, 1)
         return self.policy.unscale_action(scaled), scaled
 
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> tuple[np.ndarray, Any]:
+        """SB3's ``predict``; a batch of flat observations (what evaluation hands it) goes straight to
+        `actor_output` and is unscaled as SB3's is, the same numbers without its per-call work."""
+        if (isinstance(observation, np.ndarray) and observation.ndim == 2
+                and observation.shape[1:] == self.observation_space.shape):
+            return self.policy.unscale_action(self.actor_output(observation)), state
+        return super().predict(observation, state, episode_start, deterministic)
+
     def actor_output(self, observations: np.ndarray) -> np.ndarray:
         """The actor's output (in [-1, 1]) for a batch of observations, with the float ops of SB3's
         ``predict``: ``Actor.forward`` on them as a tensor, its layers' ``forward`` called in turn,
         without predict's per-call conversions, checks and train-mode switch (the actor has no
         layer that acts differently in training) or the module-call machinery (no hooks here)."""
         with torch.inference_mode():
-            x = self.actor.extract_features(torch.as_tensor(observations), self.actor.features_extractor)
+            observations = torch.as_tensor(np.ascontiguousarray(observations))  # as predict's copy is laid out
+            x = self.actor.extract_features(observations, self.actor.features_extractor)
             for layer in self.actor.mu:
                 x = layer.forward(x)
             return x.numpy().reshape((-1, *self.action_space.shape))

@@ -197,7 +197,8 @@ class BenchCommand:
     (~5 min)."""
     td3_loop: bool = False
     """Instead, profile a shortened quick TD3 trial on the fast update path by part of its loop (environment,
-    acting, replay buffer, update, evaluation, checkpoints, logging) against its update alone (~10-30 min)."""
+    acting, replay buffer, update, evaluation, checkpoints, logging) against its update alone (8,192 updates:
+    minutes on a CPU with bf16 matmul units, about an hour without)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:

@@ -185,7 +185,7 @@ def _update_alone(model: BaseAlgorithm, updates: int, repeats: int) -> dict[str,
     return {"wall": statistics.median(wall), "cpu": statistics.median(cpu)}
 
 
-def td3_loop_profile(episodes: int = 320, seed: int = 0, overrides: Mapping[str, Any] | None = None,
+def td3_loop_profile(episodes: int = 160, seed: int = 0, overrides: Mapping[str, Any] | None = None,
                      run_dir: str | os.PathLike | None = None, updates: int = 300, repeats: int = 5,
                      preset: str = "quick") -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Profile one shortened TD3 trial (`profile_config`, the quick preset's unless told) by part.
@@ -246,21 +246,27 @@ def update_path(config: TrainConfig) -> str:
     return ", ".join(words)
 
 
-def run_td3_loop(out: str | os.PathLike = "BENCHMARKS.md", episodes: int = 320, seed: int = 0,
-                 overrides: Mapping[str, Any] | None = None, preset: str = "quick", updates: int = 300,
-                 repeats: int = 5) -> str:
-    """Measure `td3_loop_profile` and write the 'td3-loop' block of `out`; returns it."""
-    path = update_path(profile_config(episodes, seed, overrides, preset))
-    rows, summary = td3_loop_profile(episodes, seed, overrides, updates=updates, repeats=repeats, preset=preset)
-    body = "\n\n".join([
+def td3_loop_body(rows: list[dict[str, Any]], summary: dict[str, Any], config: TrainConfig, updates: int = 300,
+                  repeats: int = 5) -> str:
+    """The 'td3-loop' block for a profile (`td3_loop_profile`'s rows and summary) of `config`."""
+    run = config.run
+    return "\n\n".join([
         f"Machine: {machine_description()}",
-        f"One {preset}-preset centralized TD3 trial ({path}), "
-        f"seed {seed}, shortened to {episodes} episodes (evaluations and checkpoints at the preset's cadence). "
-        "Time by part, each part without the parts it calls, wall-clock and the thread's CPU time; the learning "
-        "phase is everything from the first gradient update on. The update alone: the trial's model after it, "
-        f"training on its own buffer (median of {repeats} x {updates} updates).",
+        f"One centralized TD3 trial ({update_path(config)}), seed {run.seed}, shortened to {run.episodes} episodes "
+        f"(evaluations every {run.eval_every_episodes} and checkpoints every {run.checkpoint_every_episodes}). Time "
+        "by part, each part without the parts it calls, wall-clock and the thread's CPU time; the learning phase "
+        "is everything from the first gradient update on. The update alone: the trial's model after it, training "
+        f"on its own buffer (median of {repeats} x {updates} updates).",
         markdown_table(rows),
         markdown_table([summary]),
     ])
+
+
+def run_td3_loop(out: str | os.PathLike = "BENCHMARKS.md", episodes: int = 160, seed: int = 0,
+                 overrides: Mapping[str, Any] | None = None, preset: str = "quick", updates: int = 300,
+                 repeats: int = 5) -> str:
+    """Measure `td3_loop_profile` and write the 'td3-loop' block of `out`; returns it."""
+    rows, summary = td3_loop_profile(episodes, seed, overrides, updates=updates, repeats=repeats, preset=preset)
+    body = td3_loop_body(rows, summary, profile_config(episodes, seed, overrides, preset), updates, repeats)
     write_benchmarks(out, body, block="td3-loop")
     return body

@@ -294,6 +294,11 @@ class PaperTD3(TD3):
             self.logger.record("train/critic_loss", torch.stack(critic_losses).mean().item())
 
     @property
+    def gradient_updates(self) -> int:
+        """Critic updates made so far (SB3 counts them in a private field)."""
+        return int(self._n_updates)
+
+    @property
     def exploration_sigma(self) -> float:
         """The current std of the exploration noise."""
         return self.exploration(self.num_timesteps) if self.exploration else math.nan

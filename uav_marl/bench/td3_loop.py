@@ -110,42 +110,42 @@ class PartClock:
         self.calls: collections.Counter[tuple[str, str]] = collections.Counter()
         self.phase = WARMUP
         self.learner: Any = None
-        self._stack = [REST]
-        self._whole = 0
-        self._wall, self._cpu = time.perf_counter(), time.thread_time()
+        self.stack = [REST]
+        self.whole_depth = 0
+        self.last_wall, self.last_cpu = time.perf_counter(), time.thread_time()
 
-    def _charge(self) -> None:
+    def charge(self) -> None:
         wall, cpu = time.perf_counter(), time.thread_time()
-        key = self.phase, self._stack[-1]
-        self.wall[key] += wall - self._wall
-        self.cpu[key] += cpu - self._cpu
-        self._wall, self._cpu = wall, cpu
+        key = self.phase, self.stack[-1]
+        self.wall[key] += wall - self.last_wall
+        self.cpu[key] += cpu - self.last_cpu
+        self.last_wall, self.last_cpu = wall, cpu
 
     def wrap(self, part: Part, fn: Callable[..., Any]) -> Callable[..., Any]:
         """`fn` with its calls charged to `part`."""
 
         @functools.wraps(fn)
         def timed(*args: Any, **kwargs: Any) -> Any:
-            if self._whole:
+            if self.whole_depth:
                 return fn(*args, **kwargs)
-            self._charge()
+            self.charge()
             if part.label == UPDATE and self.learner is None:
                 self.phase, self.learner = LEARNING, args[0]
-            self._stack.append(part.label)
-            self._whole += part.whole
+            self.stack.append(part.label)
+            self.whole_depth += part.whole
             self.calls[self.phase, part.label] += 1
             try:
                 return fn(*args, **kwargs)
             finally:
-                self._charge()
-                self._stack.pop()
-                self._whole -= part.whole
+                self.charge()
+                self.stack.pop()
+                self.whole_depth -= part.whole
 
         return timed
 
     def stop(self) -> None:
         """Charge the time since the last call to the part running now."""
-        self._charge()
+        self.charge()
 
 
 @contextlib.contextmanager
@@ -211,7 +211,7 @@ def td3_loop_profile(episodes: int = 160, seed: int = 0, overrides: Mapping[str,
         wall_total, cpu_total = time.perf_counter() - wall_total, time.process_time() - cpu_total
         if clock.learner is None:
             raise ValueError(f"td3_loop_profile: {episodes} episodes end within the warm-up; give more")
-        updates_done = clock.learner._n_updates
+        updates_done = clock.learner.gradient_updates
         alone = _update_alone(clock.learner, updates, repeats)
     learning = {kind: sum(t for (phase, _), t in times.items() if phase == LEARNING)
                 for kind, times in (("wall", clock.wall), ("cpu", clock.cpu))}

@@ -108,7 +108,7 @@ def test_predict_on_a_batch_is_sb3s_predict():
 def test_the_profile_accounts_for_the_whole_learning_phase(tmp_path):
     out = tmp_path / "BENCHMARKS.md"
     originals = {part: part.owner.__dict__.get(part.name) for part in PARTS}
-    body = run_td3_loop(out, episodes=8, preset="smoke", updates=2, repeats=1)
+    body = run_td3_loop(out, episodes=8, preset="smoke", vector_steps=4, repeats=1)
     assert {part: part.owner.__dict__.get(part.name) for part in PARTS} == originals  # unwrapped again
     table = pd.read_csv(io.StringIO(body.split("\n\n")[2]), sep="|", skipinitialspace=True).iloc[1:]
     parts = [label.strip() for label in table.iloc[:, 1]]

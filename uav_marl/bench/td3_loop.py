@@ -10,8 +10,8 @@ in no part is the rest of the loop (SB3's and the trainer's own Python), so the 
 the trial's wall-clock. Time before the first gradient update is the warm-up (no update, and
 acting is the warm-up policy's), reported apart: the rates are those of the learning phase.
 
-After the trial the same model trains alone for a few repeats of `updates` gradient steps: the
-update-only rate on the machine as it is then, which the loop's rate is set against.
+After the trial, `loop_against_update` sets the loop's update rate against the update's alone,
+in turns on the same model: the update-only rate under the same load and in the same state.
 """
 
 from __future__ import annotations
@@ -28,12 +28,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecMonitor
 from stable_baselines3.td3.policies import Actor
 
-from uav_marl.bench.timing import machine_description
+from uav_marl.bench.timing import machine_description, median_ratio
 from uav_marl.bench.writer import write_benchmarks
 from uav_marl.tables import markdown_table
 from uav_marl.train import checkpoint
@@ -173,20 +172,34 @@ def profile_config(episodes: int, seed: int = 0, overrides: Mapping[str, Any] | 
                              run__seed=seed, run__progress=False, **{**FAST_TD3, **(overrides or {})})
 
 
-def _update_alone(model: BaseAlgorithm, updates: int, repeats: int) -> dict[str, float]:
-    """Median wall and thread CPU seconds of `updates` gradient steps of `model` on its own
-    replay buffer (one ``train`` call, as the update-only benchmark times them)."""
-    wall, cpu = [], []
+def loop_against_update(model: PaperTD3, vector_steps: int = 64, repeats: int = 5) -> dict[str, float]:
+    """The loop's update rate against the update's alone, in turns on `model` (after its trial).
+
+    Each repeat trains on for `vector_steps` vector steps through ``learn`` (acting, the
+    environment, the replay buffer and the updates; no evaluation, checkpoint or metrics file),
+    then makes as many updates alone in one ``train`` call, as the update-only benchmark does,
+    each on the thread's CPU clock: the ratio of the two is the loop's share of the update's rate
+    under the same load and in the same state of training.
+
+    Returns:
+        {"loop updates/s", "update alone updates/s"} (medians over repeats) and "loop / update
+        alone" (the median of the per-repeat ratios).
+    """
+    loop, alone = [], []
     for _ in range(repeats):
-        start_wall, start_cpu = time.perf_counter(), time.thread_time()
+        updates, start = model.gradient_updates, time.thread_time()
+        model.learn(vector_steps * model.n_envs, reset_num_timesteps=False, progress_bar=False)
+        loop.append(time.thread_time() - start)
+        updates = model.gradient_updates - updates
+        start = time.thread_time()
         model.train(gradient_steps=updates, batch_size=model.batch_size)
-        wall.append(time.perf_counter() - start_wall)
-        cpu.append(time.thread_time() - start_cpu)
-    return {"wall": statistics.median(wall), "cpu": statistics.median(cpu)}
+        alone.append(time.thread_time() - start)
+    return {"loop updates/s": updates / statistics.median(loop), "update alone updates/s":
+            updates / statistics.median(alone), "loop / update alone": median_ratio(alone, loop)}
 
 
 def td3_loop_profile(episodes: int = 160, seed: int = 0, overrides: Mapping[str, Any] | None = None,
-                     run_dir: str | os.PathLike | None = None, updates: int = 300, repeats: int = 5,
+                     run_dir: str | os.PathLike | None = None, vector_steps: int = 64, repeats: int = 5,
                      preset: str = "quick") -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Profile one shortened TD3 trial (`profile_config`, the quick preset's unless told) by part.
 
@@ -194,7 +207,7 @@ def td3_loop_profile(episodes: int = 160, seed: int = 0, overrides: Mapping[str,
         episodes: the trial's training episodes (more than the warm-up's 32).
         overrides: further training-config overrides (``section__field=value``).
         run_dir: where the run is written (None: a temporary folder, removed after).
-        updates, repeats: the update-only timing after the trial (median of `repeats`).
+        vector_steps, repeats: `loop_against_update` after the trial.
 
     Returns:
         (rows, summary): a row per part (calls, seconds and share of the learning phase, ms per
@@ -212,7 +225,7 @@ def td3_loop_profile(episodes: int = 160, seed: int = 0, overrides: Mapping[str,
         if clock.learner is None:
             raise ValueError(f"td3_loop_profile: {episodes} episodes end within the warm-up; give more")
         updates_done = clock.learner.gradient_updates
-        alone = _update_alone(clock.learner, updates, repeats)
+        against = loop_against_update(clock.learner, vector_steps, repeats)
     learning = {kind: sum(t for (phase, _), t in times.items() if phase == LEARNING)
                 for kind, times in (("wall", clock.wall), ("cpu", clock.cpu))}
     rows = []
@@ -231,9 +244,7 @@ def td3_loop_profile(episodes: int = 160, seed: int = 0, overrides: Mapping[str,
                "loop updates/s (wall)": updates_done / learning["wall"],
                "update share of the loop (wall)": update["wall"] / learning["wall"],
                "update share of the loop (CPU)": update["cpu"] / learning["cpu"],
-               "update alone updates/s (wall)": updates / alone["wall"],
-               "loop / update alone (wall)": updates_done / learning["wall"] * alone["wall"] / updates,
-               "loop / update alone (CPU)": updates_done / learning["cpu"] * alone["cpu"] / updates}
+               **{f"{key}, in turns (CPU)": value for key, value in against.items()}}
     return rows, summary
 
 
@@ -246,8 +257,8 @@ def update_path(config: TrainConfig) -> str:
     return ", ".join(words)
 
 
-def td3_loop_body(rows: list[dict[str, Any]], summary: dict[str, Any], config: TrainConfig, updates: int = 300,
-                  repeats: int = 5) -> str:
+def td3_loop_body(rows: list[dict[str, Any]], summary: dict[str, Any], config: TrainConfig,
+                  vector_steps: int = 64, repeats: int = 5) -> str:
     """The 'td3-loop' block for a profile (`td3_loop_profile`'s rows and summary) of `config`."""
     run = config.run
     return "\n\n".join([
@@ -255,18 +266,20 @@ def td3_loop_body(rows: list[dict[str, Any]], summary: dict[str, Any], config: T
         f"One centralized TD3 trial ({update_path(config)}), seed {run.seed}, shortened to {run.episodes} episodes "
         f"(evaluations every {run.eval_every_episodes} and checkpoints every {run.checkpoint_every_episodes}). Time "
         "by part, each part without the parts it calls, wall-clock and the thread's CPU time; the learning phase "
-        "is everything from the first gradient update on. The update alone: the trial's model after it, training "
-        f"on its own buffer (median of {repeats} x {updates} updates).",
+        "is everything from the first gradient update on. In turns: after the trial, its model trains on for "
+        f"{vector_steps} vector steps through SB3's learn (no evaluation or checkpoint), then makes as many updates "
+        f"alone, {repeats} times (medians; the ratio: the median of the per-repeat ratios).",
         markdown_table(rows),
         markdown_table([summary]),
     ])
 
 
 def run_td3_loop(out: str | os.PathLike = "BENCHMARKS.md", episodes: int = 160, seed: int = 0,
-                 overrides: Mapping[str, Any] | None = None, preset: str = "quick", updates: int = 300,
+                 overrides: Mapping[str, Any] | None = None, preset: str = "quick", vector_steps: int = 64,
                  repeats: int = 5) -> str:
     """Measure `td3_loop_profile` and write the 'td3-loop' block of `out`; returns it."""
-    rows, summary = td3_loop_profile(episodes, seed, overrides, updates=updates, repeats=repeats, preset=preset)
-    body = td3_loop_body(rows, summary, profile_config(episodes, seed, overrides, preset), updates, repeats)
+    rows, summary = td3_loop_profile(episodes, seed, overrides, vector_steps=vector_steps, repeats=repeats,
+                                     preset=preset)
+    body = td3_loop_body(rows, summary, profile_config(episodes, seed, overrides, preset), vector_steps, repeats)
     write_benchmarks(out, body, block="td3-loop")
     return body

@@ -296,7 +296,7 @@ def test_a_model_file_is_loaded_without_its_pickles_and_refused_with_unknown_one
     rewrite(lambda data: data.update(policy_class=garbage, action_space=garbage))  # known entries: rebuilt
     with no_unpickling(monkeypatch):
         model = load_model(model_file, config)
-    assert model.policy.__class__.__name__ == "TD3Policy"
+    assert model.policy.__class__.__name__ == "PaperTD3Policy"  # the policy class our TD3 trains with
     rewrite(lambda data: data.update(payload=garbage))  # an entry nothing rebuilds: refused, never unpickled
     with no_unpickling(monkeypatch), pytest.raises(CheckpointError, match=r"pickled entry 'payload'.*refusing"):
         load_model(model_file, config)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import dataclasses
 import enum
 import inspect
 import io
@@ -34,7 +33,7 @@ import random
 import shutil
 import sys
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +43,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from uav_marl.train.algorithms import ExplorationSchedule, algorithm_class, build_model
+from uav_marl.train.algorithms import build_model
 from uav_marl.train.config import TrainConfig, train_config_from_dict, train_config_to_dict
 from uav_marl.train.envs import capture_env_state, make_vec_env, restore_env_state
 from uav_marl.train.rundir import (
@@ -365,21 +364,20 @@ def _pickled_entries(path: Path, data: bytes | None = None) -> set[str]:
 
 def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
                sb3_state: dict[str, Any] | None = None,
-               exploration: ExplorationSchedule | None = None, data: bytes | None = None) -> BaseAlgorithm:
+               restored: Mapping[str, Any] | None = None, data: bytes | None = None) -> BaseAlgorithm:
     """Load an SB3 model of `config`'s algorithm without unpickling anything in the file.
 
     Every entry SB3 would unpickle is replaced (``custom_objects``) by its value rebuilt from
     the config: a template model from `build_model` on a throwaway env supplies classes,
     spaces, schedules and noise; `sb3_state` the attributes that change while training (from
-    a checkpoint; None: a model for prediction only). A file with any other pickled entry is
-    refused. With `venv`, the model is bound to it for training. With `data` (the file's bytes,
+    a checkpoint; None: a model for prediction only) and `restored` the algorithm's own
+    (`Algorithm.restored_objects`, e.g. TD3's exploration schedule). A file with any other pickled
+    entry is refused. With `venv`, the model is bound to it for training. With `data` (the file's bytes,
     read and checked already) the model is loaded from memory; `path` then only names it.
     """
     pickled = _pickled_entries(path, data)
-    template_config = config
-    if venv is None and config.run.algo == "td3":  # prediction only: the template needs no big buffer
-        template_config = dataclasses.replace(config, td3=dataclasses.replace(config.td3,
-                                                                              buffer_size=config.td3.batch_size))
+    algorithm = config.algorithm
+    template_config = config if venv is not None else algorithm.prediction_config(config)  # e.g. no big buffer
     with _global_random_state_kept():
         template = build_model(template_config, make_vec_env(template_config))
     custom: dict[str, Any] = {}
@@ -397,24 +395,22 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
         if key.startswith("ep_"):  # SB3 keeps episode infos in bounded deques
             value = collections.deque(value or (), maxlen=template._stats_window_size)
         custom[key] = value
-    if exploration is not None and "exploration" in custom:
-        custom["exploration"] = exploration
+    custom.update((key, value) for key, value in (restored or {}).items() if key in custom)
     kwargs: dict[str, Any] = {"env": venv, "force_reset": False} if venv is not None else {}
     try:
-        model = algorithm_class(config.run.algo).load(path if data is None else io.BytesIO(data), device="cpu",
-                                                      custom_objects=custom, **kwargs)
+        model = algorithm.model_class.load(path if data is None else io.BytesIO(data), device="cpu",
+                                           custom_objects=custom, **kwargs)
     except (ValueError, KeyError, RuntimeError) as err:
         raise CheckpointError(f"{path}: cannot be loaded as a {config.run.algo} model of this run "
                               f"({str(err).splitlines()[0]})") from err
-    apply_exploration = getattr(model, "_apply_exploration", None)
-    if callable(apply_exploration):
-        apply_exploration()  # the noise std of the current step, as the uninterrupted run has it
+    algorithm.loaded(model)
     return model
 
 
 def load_run(run_dir: str | os.PathLike) -> tuple[BaseAlgorithm, TrainConfig, dict[str, str]]:
     """The run's final model (or its latest valid checkpoint's), its config, and where the
-    model came from ({"run", "model", "model_sha256"}), verified and loaded without unpickling.
+    model came from ({"run", "model", "model_sha256", "episodes": training episodes behind it,
+    "planned_episodes": the run's budget, "finished"}), verified and loaded without unpickling.
 
     The model is read whole and checked before it is loaded (`RunDir.read_model`), so a run
     that is training gives a consistent checkpoint: one its trainer prunes or re-saves meanwhile
@@ -423,7 +419,8 @@ def load_run(run_dir: str | os.PathLike) -> tuple[BaseAlgorithm, TrainConfig, di
     config = run.config()
     model = run.read_model()
     source = {"run": str(run.path.resolve()), "model": str(model.path.relative_to(run.path)),
-              "model_sha256": model.sha256}
+              "model_sha256": model.sha256, "episodes": model.episodes,
+              "planned_episodes": config.run.episodes, "finished": model.finished}
     return load_model(model.path, config, data=model.data), config, source
 
 
@@ -478,16 +475,15 @@ def save_checkpoint(target: CheckpointDir, model: BaseAlgorithm, venv: VecEnv, t
     shutil.rmtree(tmp.path, ignore_errors=True)
     tmp.path.mkdir(parents=True)
     model.save(tmp.model_file)
-    if isinstance(model, OffPolicyAlgorithm):
+    if config.algorithm.off_policy:
         _save_replay_buffer(model, tmp.replay_buffer_file)
     monitor = venv if isinstance(venv, VecMonitor) else None
-    exploration = getattr(model, "exploration", None)
     state = {"trainer": trainer_state, "env": capture_env_state(venv), "random": _random_state(model),
              "monitor": None if monitor is None else {"episode_count": monitor.episode_count},
              "sb3": {key: getattr(model, key, None) for key in SB3_STATE}}
     data, arrays = encode_state(state)
     document = {"format": FORMAT, "config": train_config_to_dict(config),
-                "exploration": None if exploration is None else dataclasses.asdict(exploration), "state": data}
+                **config.algorithm.checkpoint_document(model), "state": data}
     with open(tmp.state_file, "w") as handle:
         json.dump(document, handle)
     np.savez(tmp.arrays_file, **arrays)
@@ -521,8 +517,9 @@ def verify_checkpoint(folder: Path | CheckpointDir, checksums: dict[str, str]) -
 
 
 def read_checkpoint_state(checkpoint: CheckpointDir, checksums: dict[str, str]) -> dict[str, Any]:
-    """Verify a checkpoint and read its state: {"config": TrainConfig, "exploration", "trainer",
-    "env", "random", "monitor", "sb3"} (JSON and arrays; nothing is unpickled)."""
+    """Verify a checkpoint and read its state: {"config": TrainConfig, "restored" (the algorithm's
+    `restored_objects`), "trainer", "env", "random", "monitor", "sb3"} (JSON and arrays; nothing is
+    unpickled)."""
     verify_files(checkpoint.path, checksums)
     if checkpoint.state_file.name not in checksums:
         raise LegacyCheckpointError(f"checkpoint {checkpoint.name} was written by an older uav-marl (pickled state); "
@@ -534,19 +531,19 @@ def read_checkpoint_state(checkpoint: CheckpointDir, checksums: dict[str, str]) 
         with np.load(checkpoint.arrays_file, allow_pickle=False) as arrays:
             state = decode_state(document["state"], arrays)
         config = train_config_from_dict(document["config"])
-        exploration = None if document.get("exploration") is None else ExplorationSchedule(**document["exploration"])
+        restored = config.algorithm.restored_objects(document)
     except CheckpointError:
         raise
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise CheckpointError(f"checkpoint {checkpoint.name}: unreadable state ({str(err).splitlines()[0]})") from err
-    return {**state, "config": config, "exploration": exploration}
+    return {**state, "config": config, "restored": restored}
 
 
 def load_checkpoint(checkpoint: CheckpointDir, state: dict[str, Any], config: TrainConfig,
                     venv: VecEnv) -> BaseAlgorithm:
     """Load a checkpoint (its state from `read_checkpoint_state`) onto a freshly built `venv`."""
-    model = load_model(checkpoint.model_file, config, venv, state["sb3"], state["exploration"])
-    if isinstance(model, OffPolicyAlgorithm):
+    model = load_model(checkpoint.model_file, config, venv, state["sb3"], state["restored"])
+    if config.algorithm.off_policy:
         _load_replay_buffer(model, checkpoint.replay_buffer_file)
     restore_env_state(venv, state["env"])
     if isinstance(venv, VecMonitor) and state["monitor"] is not None:

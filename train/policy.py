@@ -21,7 +21,8 @@ class TrainedPolicy:
     def __init__(self, model: BaseAlgorithm, mode: str, name: str, source: dict[str, str] | None = None) -> None:
         self.model, self.mode, self.name = model, mode, name
         self.source = source
-        """Where the model came from ({"run", "model", "model_sha256"}; None: built in memory).
+        """Where the model came from (`load_run`'s: its run, file, checksum and training
+        episodes; None: built in memory).
         Evaluations record it, so that a report can check what it is given."""
 
     def reset(self, world: World) -> None:

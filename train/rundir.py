@@ -167,6 +167,10 @@ class ModelCopy:
     """Where it was read from (final_model.zip or a checkpoint's model.zip)."""
     data: bytes
     sha256: str
+    episodes: int
+    """Training episodes behind the model (the run's, or its checkpoint's)."""
+    finished: bool
+    """Whether it is the final model of a finished run (else the latest valid checkpoint's)."""
 
 
 @dataclass(frozen=True)
@@ -449,16 +453,23 @@ class RunDir:
     def model_file(self, manifest: dict[str, Any] | None = None) -> tuple[Path, str]:
         """The model a user of this run gets (final model, else the latest valid checkpoint's),
         verified against the manifest; returns (path, sha256)."""
-        manifest = self.manifest() if manifest is None else manifest
+        path, digest, _ = self._chosen_model(self.manifest() if manifest is None else manifest)
+        return path, digest
+
+    def _chosen_model(self, manifest: dict[str, Any]) -> tuple[Path, str, int | None]:
+        """`model_file`'s (path, sha256) with the training episodes of the checkpoint it comes
+        from (None: the final model of a finished run)."""
         final = manifest.get("final_model")
         if manifest.get("finished") and final:
             path = self.path / final["file"]
             if not path.is_file() or sha256(path) != final["sha256"]:
                 raise CheckpointError(f"{path}: missing or corrupted (checksum differs from the manifest)")
-            return path, final["sha256"]
+            return path, final["sha256"], None
         entry = self.latest_valid_checkpoint(manifest)
         checkpoint = self.checkpoint(entry["name"])
-        return checkpoint.model_file, entry["files"][checkpoint.model_file.name]
+        episodes = entry.get("episodes")
+        episodes = episodes if isinstance(episodes, int) else int(entry["name"].removeprefix("ckpt_"))
+        return checkpoint.model_file, entry["files"][checkpoint.model_file.name], episodes
 
     def read_model(self) -> ModelCopy:
         """The model a user of this run gets (as `model_file`), read whole into memory and
@@ -474,7 +485,8 @@ class RunDir:
         for _ in range(MODEL_READ_ATTEMPTS):
             raw = self._manifest_bytes()
             try:
-                path, digest = self.model_file(self._parse_manifest(raw))
+                manifest = self._parse_manifest(raw)
+                path, digest, episodes = self._chosen_model(manifest)
                 data = path.read_bytes()
             except FileNotFoundError as err:
                 problem = CheckpointError(f"{err.filename}: missing")
@@ -482,7 +494,10 @@ class RunDir:
                 problem = err
             else:
                 if hashlib.sha256(data).hexdigest() == digest:
-                    return ModelCopy(path, data, digest)
+                    if episodes is None:
+                        return ModelCopy(path, data, digest, int(manifest.get("progress", {}).get("episodes", 0)),
+                                         finished=True)
+                    return ModelCopy(path, data, digest, episodes, finished=False)
                 problem = CheckpointError(f"{path}: corrupted (checksum differs from the manifest)")
             if self._manifest_bytes() == raw:
                 raise problem  # the manifest stood still while the model was chosen and read: the run is damaged

@@ -212,8 +212,12 @@ def summarize(episodes: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS,
     return pd.DataFrame(rows)
 
 
+SWEEP_SPEEDS = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
+"""Mean wind speeds (m/s) of the wind-speed sweep: `evaluate --sweep`, the demo and a study's final evaluation."""
+
+
 def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
-               speeds: Sequence[float] = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0),
+               speeds: Sequence[float] = SWEEP_SPEEDS,
                scenarios: Sequence[str] = ("eval-a", "eval-b"), episodes: int = 3,
                seed: int = EVAL_SEED) -> pd.DataFrame:
     """R_fair (and the other metrics) against the mean wind speed, all wind components on."""
@@ -231,12 +235,33 @@ def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
     return pd.DataFrame(rows)
 
 
-def markdown_summary(summary: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS) -> str:
-    """A markdown table 'mean [low, high]' per group and metric."""
+def training_note(source: Any) -> str | None:
+    """'latest checkpoint, episode 18 of 200' for a trained policy whose run had not finished
+    (its `source`, as `evaluation.json` records it); None for a finished run's final model, a
+    controller, or an older record that does not say."""
+    if not isinstance(source, Mapping) or source.get("finished", True):
+        return None
+    return f"latest checkpoint, episode {source.get('episodes', '?')} of {source.get('planned_episodes', '?')}"
+
+
+def training_notes(runs: Any) -> dict[str, str]:
+    """{label: `training_note`} for the unfinished runs among an evaluation's recorded runs."""
+    notes = {label: training_note(source) for label, source in runs.items()} if isinstance(runs, Mapping) else {}
+    return {label: note for label, note in notes.items() if note is not None}
+
+
+def markdown_summary(summary: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS,
+                     notes: Mapping[str, str] | None = None) -> str:
+    """A markdown table 'mean [low, high]' per group and metric; a policy with a note (an
+    unfinished run's `training_note`) shows it beside its label."""
+    notes = notes or {}
     keys = [c for c in ("policy", "wind", "scenario", "wind_speed") if c in summary]
     rows = [{**{k: str(row[k]) for k in keys}, "episodes": str(int(row["episodes"])),
              **{m: f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]" for m in metrics}}
             for _, row in summary.iterrows()]
+    for row in rows:
+        if "policy" in row and row["policy"] in notes:
+            row["policy"] = f"{row['policy']} ({notes[row['policy']]})"
     return markdown_table(rows, [*keys, "episodes", *metrics], formatter=str)
 
 
@@ -413,7 +438,7 @@ def save_evaluation(out: str | os.PathLike, episodes: pd.DataFrame, summary: pd.
         previous | {path.name for path in written})}) + "\n")
     write_frame(episodes, folder.episodes_csv)
     write_frame(summary, folder.summary_csv)
-    atomic_write_text(folder.summary_md, markdown_summary(summary) + "\n")
+    atomic_write_text(folder.summary_md, markdown_summary(summary, notes=training_notes(info.get("runs"))) + "\n")
     if sweep is not None:
         write_frame(sweep, folder.sweep_csv)
     if overall is not None:
@@ -524,6 +549,8 @@ __all__ = [
     "save_evaluation",
     "save_trajectories",
     "summarize",
+    "training_note",
+    "training_notes",
     "wind_sweep",
     "write_frame",
 ]

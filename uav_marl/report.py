@@ -28,11 +28,11 @@ from matplotlib.figure import Figure
 
 from uav_marl.config import ConfigError, EnvConfig, atomic_path, atomic_write_text, config_from_dict
 from uav_marl.core.wind import wind_profile
-from uav_marl.evaluation import SUMMARY_METRICS, EvaluationDir, Trajectory
+from uav_marl.evaluation import SUMMARY_METRICS, EvaluationDir, Trajectory, training_note, training_notes
 from uav_marl.render import colour
 from uav_marl.tables import markdown_table
 from uav_marl.train.config import TrainConfig
-from uav_marl.train.rundir import RunDir
+from uav_marl.train.rundir import ModelCopy, RunDir
 
 PAPER_VALUES = {"td3": {"r_fair": 22.0, "reward": 0.65}, "ppo": {"r_fair": 16.0}}
 """The paper's reported evaluation values (Fig. 2 c, d): TD3 about 22 and 0.65, PPO about 16."""
@@ -231,21 +231,25 @@ def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE) -> 
 
 
 def comparison_table(summary: pd.DataFrame, algorithms: Mapping[str, str], metrics: Sequence[str] = SUMMARY_METRICS,
-                     wind: str | None = None) -> str:
+                     wind: str | None = None, policy_notes: Mapping[str, str] | None = None) -> str:
     """Markdown: every policy and controller on eval-a and eval-b together, with the paper's values.
 
     Args:
         summary: `summarize` output grouped by policy (and wind) over the evaluation scenarios.
         algorithms: policy name -> 'td3' / 'ppo' for trained policies (their paper values).
         wind: the wind preset to show (default: the first one in the summary).
+        policy_notes: policy name -> a note shown beside it (an unfinished run's `training_note`).
     """
+    policy_notes = policy_notes or {}
     rows = summary if "wind" not in summary else summary[summary["wind"] == (wind or summary["wind"].iloc[0])]
     header = ["policy", *metrics, "paper (R_fair / reward)"]
     cells = []
     for _, row in rows.iterrows():
         paper = PAPER_VALUES.get(algorithms.get(row["policy"], ""), {})
         paper_cell = " / ".join(f"~{paper[k]:g}" if k in paper else "-" for k in ("r_fair", "reward")) if paper else "-"
-        cells.append({"policy": str(row["policy"]), header[-1]: paper_cell,
+        name = str(row["policy"])
+        cells.append({"policy": f"{name} ({policy_notes[name]})" if name in policy_notes else name,
+                      header[-1]: paper_cell,
                       **{m: f"{row[m]:.3g} [{row[m + '_low']:.3g}, {row[m + '_high']:.3g}]" for m in metrics}})
     return markdown_table(cells, header, formatter=str)
 
@@ -253,8 +257,9 @@ def comparison_table(summary: pd.DataFrame, algorithms: Mapping[str, str], metri
 def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, Sequence[Mapping[str, pd.DataFrame]]],
                  summary: pd.DataFrame, algorithms: Mapping[str, str],
                  trajectories: Mapping[str, Mapping[str, Trajectory]], sweep: pd.DataFrame | None,
-                 notes: Sequence[str] = ()) -> Path:
-    """Write every figure and ``report.md`` into `out`; returns the report's path.
+                 notes: Sequence[str] = (), policy_notes: Mapping[str, str] | None = None) -> Path:
+    """Write every figure and ``report.md`` into `out`; returns the report's path (`notes`: lines
+    above the table; `policy_notes`: see `comparison_table`).
 
     `out` is new, empty or an earlier report (`check_report_out`): report.json is written first
     (so that an interrupted report is still known as one), the earlier report's files that this
@@ -273,7 +278,7 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
     _record_report(out, sorted(previous | set(files)))
     for name, figure in figures.items():
         save_figure(figure, out / name)
-    table = comparison_table(summary, algorithms)
+    table = comparison_table(summary, algorithms, policy_notes=policy_notes)
     atomic_write_text(out / "comparison.md", table + "\n")
     sections = ["# uav-marl reproduction report", "", *notes, "",
                 "## Evaluation (eval-a and eval-b, mean [95% bootstrap interval])", "", table, ""]
@@ -295,21 +300,22 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
 
 def _label(config: TrainConfig, modes: set[str]) -> str:
     """'TD3' / 'PPO', with the mode when the report mixes centralized and shared runs."""
-    label = config.run.algo.upper()
+    label = config.algorithm.title
     return f"{label} ({config.run.mode})" if len(modes) > 1 else label
 
 
-def evaluated_label(run: RunDir, info: Mapping[str, Any], evaluation: EvaluationDir) -> str:
-    """The label under which `evaluation` evaluated `run`'s current model, or a one-line
-    ConfigError: the report must not put curves of one run next to table rows of another."""
-    digest = run.read_model().sha256
+def evaluated_run(run: RunDir, info: Mapping[str, Any], evaluation: EvaluationDir) -> tuple[str, ModelCopy]:
+    """The label under which `evaluation` evaluated `run`'s current model, and that model, or a
+    one-line ConfigError: the report must not put curves of one run next to table rows of another."""
+    model = run.read_model()
+    digest = model.sha256
     recorded = info.get("runs")
     if not isinstance(recorded, dict):
         raise ConfigError(f"{evaluation.path} does not record which runs it evaluated (an older uav-marl wrote it); "
                           "evaluate again")
     for label, source in recorded.items():
         if isinstance(source, dict) and source.get("model_sha256") == digest:
-            return label
+            return label, model
     raise ConfigError(f"{evaluation.path} did not evaluate the run {run.path} (its model {digest[:12]}... is not "
                       "among the evaluated ones); evaluate it, or leave it out of --runs")
 
@@ -332,7 +338,7 @@ def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.P
     twice = sorted({str(r) for r in resolved if resolved.count(r) > 1})
     if twice:
         raise ConfigError(f"--runs: {', '.join(twice)} given more than once; list each run once")
-    labels = {run: evaluated_label(run, info, folder) for run in run_dirs}
+    evaluated = {run: evaluated_run(run, info, folder) for run in run_dirs}
     config = config_from_dict(info["env"])
     summary = folder.summary_eval_scenarios()
     sweep = folder.sweep()
@@ -340,19 +346,31 @@ def report_from_folders(evaluation: str | os.PathLike, runs: Sequence[str | os.P
     run_configs = {run: run.config() for run in run_dirs}
     modes = {c.run.mode for c in run_configs.values()}
     curves: dict[str, list[dict[str, pd.DataFrame]]] = {}
+    policy_notes = training_notes(info.get("runs"))
     notes = [f"Evaluation: {info['episodes']} episodes per policy and scenario ({', '.join(info['scenarios'])}), "
              f"wind {', '.join(info['winds'])}, evaluation seed {info['seed']}; intervals are 95% percentile "
              "bootstrap intervals of the mean over episodes. The table pools eval-a and eval-b."]
     for run, run_config in run_configs.items():
         curves.setdefault(_label(run_config, modes), []).append({"train": run.train_metrics(),
                                                                  "eval": run.eval_metrics()})
-        env, td3 = run_config.env, run_config.td3
-        warmup = (f", warm-up {td3.warmup_steps} transitions of {td3.warmup_policy} actions"
-                  if run_config.run.algo == "td3" else "")
-        notes.append(f"Run `{labels[run]}` ({run.name}): {run_config.run.algo.upper()} {run_config.run.mode}, "
-                     f"{run_config.run.episodes} episodes of {env.episode.max_steps} steps, "
+        env, algorithm = run_config.env, run_config.algorithm
+        label, model = evaluated[run]
+        budget = run_config.run.episodes
+        note = training_note({"finished": model.finished, "episodes": model.episodes, "planned_episodes": budget})
+        if note is not None:
+            policy_notes[label] = note
+        steps = env.episode.max_steps
+        if model.finished and model.episodes == budget:
+            trained = f"{budget} episodes of {steps} steps"
+        else:
+            state = "stopped early" if model.finished else "unfinished: the model of its latest checkpoint"
+            trained = f"{model.episodes} of {budget} episodes of {steps} steps ({state})"
+        warmup = algorithm.warmup_note(run_config)
+        warmup = f", {warmup}" if warmup else ""
+        notes.append(f"Run `{label}` ({run.name}): {algorithm.title} {run_config.run.mode}, "
+                     f"{trained}, "
                      f"{run_config.run.num_worlds} worlds, seed {run_config.run.seed}{warmup}, "
                      f"action mapping '{env.uavs.action_mapping}', reward "
                      f"'{env.reward.kind}' (c_s = {env.reward.slope:g}, c_m = {env.reward.midpoint:g}).")
     notes.append("Paper values (Fig. 2 c, d) come from 46k episodes of training; compare budgets before numbers.")
-    return build_report(out, config, curves, summary, info["algorithms"], trajectories, sweep, notes)
+    return build_report(out, config, curves, summary, info["algorithms"], trajectories, sweep, notes, policy_notes)

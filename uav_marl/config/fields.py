@@ -6,6 +6,7 @@ range is written once and used by validation, error messages and the docs alike.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import math
@@ -83,20 +84,59 @@ def _is_point_tuple(tp: Any) -> bool:
     return get_origin(tp) is tuple and get_args(tp) == (tuple[float, float], ...)
 
 
+def _describe_type(path: str, tp: Any, meta: typing.Mapping[str, Any]) -> str:
+    """What field type `tp` accepts, as error messages say it ('an integer >= 1', "'auto'")."""
+    if get_origin(tp) is Literal:
+        allowed = allowed_names(path, get_args(tp))
+        return ("" if len(allowed) == 1 else "one of ") + ", ".join(map(repr, allowed))
+    if tp is type(None):
+        return "null"
+    descriptions = {str: "a string", bool: "true or false", int: f"an integer {describe_range(meta)}",
+                    float: f"a finite number {describe_range(meta)}"}
+    if tp in descriptions:
+        return descriptions[tp].rstrip()
+    if _is_point_tuple(tp):
+        return "a list of finite [x, y] points"
+    if dataclasses.is_dataclass(tp):
+        return f"a {tp.__name__}"
+    raise TypeError(f"unsupported config field type {tp!r} at {path}")  # a bug in the schema
+
+
+def _coerce_union(path: str, value: Any, members: tuple[Any, ...], meta: typing.Mapping[str, Any]) -> Any:
+    """`value` as the first member of a Union field that accepts it (None when the Union allows
+    None), or a ConfigError listing what every member allows. A field's range applies to each
+    numeric member; an optional field of one type keeps that type's own message."""
+    options = [m for m in members if m is not type(None)]
+    allowed = [_describe_type(path, m, meta) for m in members]  # an unsupported member fails on any value
+    if value is None and len(options) < len(members):
+        return None
+    if len(options) == 1:
+        return _coerce(path, value, options[0], meta)
+    for option in options:
+        with contextlib.suppress(ConfigError):
+            return _coerce(path, value, option, meta)
+    raise ConfigError(f"{path}: got {value!r}; allowed: {' or '.join(allowed)}")
+
+
 def _coerce(path: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> Any:
-    """Return `value` converted to the field type `tp`, or raise ConfigError naming `path`."""
+    """Return `value` converted to the field type `tp`, or raise ConfigError naming `path`.
+
+    Handles bool, int, float and str, ``Literal`` names (and the names registered for the field),
+    lists of points, nested sections and Unions of these (``float | None``, ``float | Literal["auto"]``).
+    """
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
-        options = [a for a in get_args(tp) if a is not type(None)]
-        if value is None:
-            return None
-        return _coerce(path, value, options[0], meta)
+        return _coerce_union(path, value, get_args(tp), meta)
     if origin is Literal:
         allowed = allowed_names(path, get_args(tp))
         if not _is_one_of(value, allowed):
             hint = did_you_mean(value, allowed) if isinstance(value, str) else ""
             raise ConfigError(f"{path}: got {value!r}; allowed: {', '.join(map(repr, allowed))}{hint}")
         return str(value) if isinstance(value, str) else value  # numpy strings become str
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: got {value!r}; expected a string")
+        return str(value)  # numpy strings become str
     if tp is bool:
         if not is_bool(value):
             raise ConfigError(f"{path}: got {value!r}; expected true or false")

@@ -12,13 +12,16 @@ from uav_marl.config import (
     WIND_PRESETS,
     ConfigError,
     EnvConfig,
+    WindConfig,
     config_from_dict,
     config_to_dict,
     load_config,
     make_config,
     save_config,
     scenario_config,
+    wind_switches,
 )
+from uav_marl.config.fields import switches
 
 
 def test_defaults_are_the_papers_values():
@@ -41,11 +44,22 @@ def test_configs_are_frozen():
 
 
 @pytest.mark.parametrize("name", sorted(WIND_PRESETS))
-def test_wind_presets(name):
-    wind = make_config(wind=name).wind
-    enabled = {c for c in ("constant", "shear", "gust", "turbulence") if getattr(wind, c)}
+def test_wind_presets_turn_on_what_they_name_and_every_other_switch_off(name):
     expected = {"none": set(), "paper": {"constant", "shear", "gust", "turbulence"}}.get(name, {name})
-    assert enabled == expected
+    assert WIND_PRESETS[name] == expected
+    for before in ("paper", "none"):  # whatever was on before
+        wind = make_config(make_config(wind=before), wind=name).wind
+        assert {c for c in switches(WindConfig) if getattr(wind, c)} == expected
+        assert wind_switches(name) == {c: c in expected for c in switches(WindConfig)}
+
+
+def test_wind_presets_name_only_wind_switches(monkeypatch):
+    monkeypatch.setitem(WIND_PRESETS, "calm", frozenset({"none", "constant_speed"}))
+    with pytest.raises(ConfigError, match="wind preset 'calm': got constant_speed, none; allowed: the wind "
+                                          "switches constant, shear, gust, turbulence"):
+        make_config(wind="calm")
+    with pytest.raises(ConfigError, match=r"wind: unknown preset 'gusty'; allowed: none, .*did you mean 'gust'"):
+        make_config(wind="gusty")
 
 
 @pytest.mark.parametrize("name", sorted(ENV_PRESETS))

@@ -1,11 +1,10 @@
-"""Registries: keys equal the config's allowed names, unknown names are errors, and new entries
-registered from this file alone (wind component, path-loss model, controller, action mapping)
-work everywhere without an edit elsewhere."""
+"""Registries: the config's built-in names are registered (a recipe or a test may add more), unknown
+names are errors, and new entries registered from this file alone (wind component, path-loss model,
+controller, action mapping) work everywhere without an edit elsewhere."""
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import typing
 from typing import get_args
@@ -23,6 +22,7 @@ from uav_marl.config import (
     WindConfig,
     did_you_mean,
 )
+from uav_marl.config.fields import switches
 from uav_marl.controllers import CONTROLLERS, make_controller
 from uav_marl.core import (
     ACTION_MAPPINGS,
@@ -40,8 +40,9 @@ from uav_marl.core import (
 )
 from uav_marl.core.pathloss import LogLinear
 from uav_marl.core.wind import sample_wind, wind_profile
+from uav_marl.core.world import memory_estimate
 from uav_marl.evaluation import run_episodes
-from uav_marl.train.algorithms import ALGORITHMS, algorithm_class
+from uav_marl.train.algorithms import ALGORITHMS
 from uav_marl.train.config import RunConfig
 
 
@@ -58,19 +59,26 @@ def literal_names(section: type, field: str) -> tuple[str, ...]:
     (REWARD_KINDS, RewardConfig, "kind"),
     (ALGORITHMS, RunConfig, "algo"),
 ], ids=lambda x: x if isinstance(x, str) else "")
-def test_registry_keys_equal_the_config_fields_allowed_names(registry, section, field):
-    assert tuple(registry) == literal_names(section, field)
+def test_the_config_fields_built_in_names_are_registered_first(registry, section, field):
+    built_in = literal_names(section, field)
+    assert tuple(registry)[:len(built_in)] == built_in  # names registered later follow
     assert registry.key == f"{section.section}.{field}"
 
 
-def test_wind_components_are_the_wind_configs_switches():
-    switches = tuple(f.name for f in dataclasses.fields(WindConfig) if f.type in (bool, "bool"))
-    assert tuple(WIND_COMPONENTS) == switches == ("constant", "shear", "gust", "turbulence")
-    assert all(component.switch == name for name, component in WIND_COMPONENTS.items())
+def test_every_wind_switch_drives_a_component():
+    assert tuple(WIND_COMPONENTS)[:4] == ("constant", "shear", "gust", "turbulence")
+    assert all(WIND_COMPONENTS[name].switch == name for name in ("constant", "shear", "gust", "turbulence"))
+    assert {component.switch for component in WIND_COMPONENTS.values()} == set(switches(WindConfig))
+
+
+def test_a_wind_component_needs_a_wind_switch():
+    for switch in ("updraft_test", "constant_speed", None):  # no such field, a magnitude, none
+        with pytest.raises(ValueError, match="is not a WindConfig switch; allowed: constant, shear, gust"):
+            WindComponent(_updraft, switch=switch)
 
 
 def test_controllers_are_registered_under_their_names():
-    assert tuple(CONTROLLERS) == ("static", "hover_oracle", "aoa_follow", "position_oracle")
+    assert tuple(CONTROLLERS)[:4] == ("static", "hover_oracle", "aoa_follow", "position_oracle")
     assert all(cls.name == name for name, cls in CONTROLLERS.items())
 
 
@@ -80,8 +88,9 @@ def test_controllers_are_registered_under_their_names():
     (lambda: action_to_move(np.zeros(2), 20.0, "polr"), "did you mean 'polar'?"),
     (lambda: move_to_action(np.zeros(2), 20.0, "sphere"), "allowed: 'polar', 'cartesian', 'disc'"),
     (lambda: make_controller("hover", make_config()), "controller: got 'hover'; allowed: 'static', 'hover_oracle'"),
-    (lambda: algorithm_class("sac"), "run.algo: got 'sac'; allowed: 'td3', 'ppo'"),
-    (lambda: PATHLOSS_MODELS["umi"], "channel.model: got 'umi'; allowed: 'uma', 'uma_av'; did you mean 'uma'?"),
+    (lambda: ALGORITHMS["ddpg"], "run.algo: got 'ddpg'; allowed: 'td3', 'ppo'"),
+    (lambda: PATHLOSS_MODELS["umx"], "channel.model: got 'umx'; allowed: 'uma', 'uma_av'"),
+    (lambda: PATHLOSS_MODELS["umx"], "did you mean 'uma'?"),
     (lambda: REWARD_KINDS[None], "reward.kind: got None; allowed: 'sigmoid'"),
 ])
 def test_unknown_names_are_config_errors_naming_the_allowed_ones(lookup, message):
@@ -129,7 +138,8 @@ def registered(registry, name, entry):
 
 
 def _updraft(config, t, batch, rng, mean_dir):
-    """A steady 1.5 m/s northerly breeze, whatever the config says."""
+    """A steady 1.5 m/s northerly breeze, and one draw of the wind generator."""
+    rng.standard_normal()
     out = np.zeros((len(t), batch, 2))
     out[..., 1] = 1.5
     return out
@@ -137,25 +147,32 @@ def _updraft(config, t, batch, rng, mean_dir):
 
 @pytest.fixture
 def updraft():
-    with registered(WIND_COMPONENTS, "updraft_test", WindComponent(_updraft)):
+    """A component on the gust's switch (a new switch needs a `WindConfig` field: tests/test_recipes.py)."""
+    with registered(WIND_COMPONENTS, "updraft_test", WindComponent(_updraft, switch="gust")):
         yield
 
 
-def test_a_new_wind_component_moves_the_uavs(updraft):
-    config = make_config(wind="none")
-    world = World(config)
-    world.reset(seed=0, uav_positions=np.zeros((3, 2)))
-    step = world.step(move_to_action(np.zeros((1, 3, 2)), config.uavs.r_max))  # no commanded move
-    np.testing.assert_allclose(step.wind, [[0.0, 1.5]])
-    np.testing.assert_allclose(step.uav_position[0], [[0.0, 1.5]] * 3)
-    np.testing.assert_allclose(step.drift, 1.5)
-    assert wind_profile(config.wind).updraft_test.shape == (256, 1, 2)
+def test_a_new_wind_component_moves_the_uavs_while_its_switch_is_on(updraft):
+    for preset, wind in (("gust", 1.5), ("paper", None), ("none", 0.0), ("constant", None)):
+        config = make_config(wind=preset, wind__gust_start=1000, wind__direction_deg=0.0)  # no gust itself
+        world = World(config)
+        world.reset(seed=0, uav_positions=np.zeros((3, 2)))
+        step = world.step(move_to_action(np.zeros((1, 3, 2)), config.uavs.r_max))  # no commanded move
+        breeze = world.wind_profile.updraft_test
+        np.testing.assert_array_equal(breeze, np.broadcast_to([0.0, 1.5 if config.wind.gust else 0.0], breeze.shape))
+        if wind is not None:
+            np.testing.assert_allclose(step.wind, [[0.0, wind]])
+            np.testing.assert_allclose(step.uav_position[0], [[0.0, wind]] * 3)
+            np.testing.assert_allclose(step.drift, wind)
+    assert wind_profile(make_config(wind="none").wind).updraft_test[0, 0].tolist() == [0.0, 1.5]
+
 
 def test_a_new_wind_component_leaves_the_built_in_draws_unchanged():
     paper = make_config().wind
-    without = sample_wind(paper, 50, 2, np.random.default_rng(1))
-    with registered(WIND_COMPONENTS, "updraft_test", WindComponent(_updraft)):
+    without, memory_without = sample_wind(paper, 50, 2, np.random.default_rng(1)), memory_estimate(make_config(), 4)
+    with registered(WIND_COMPONENTS, "updraft_test", WindComponent(_updraft, switch="turbulence")):
         with_it = sample_wind(paper, 50, 2, np.random.default_rng(1))
+        assert memory_estimate(make_config(), 4) == memory_without + 256 * 4 * 2 * 8  # one more wind array
     np.testing.assert_array_equal(with_it.turbulence, without.turbulence)
     np.testing.assert_allclose(with_it.total - without.total, np.broadcast_to([0.0, 1.5], (50, 2, 2)))
 

@@ -23,6 +23,7 @@ from uav_marl.config.io import (
     scenario_config,
     section_from_dict,
     unique_pairs,
+    wind_switches,
     write_mapping,
 )
 from uav_marl.config.registry import Registry, UnknownNameError
@@ -46,5 +47,5 @@ __all__ = [
     "RewardConfig", "UAVConfig", "UniqueKeyLoader", "UnknownNameError", "WindConfig", "WorldConfig", "atomic_path",
     "atomic_write_text", "config_from_dict", "config_to_dict", "did_you_mean", "hotspot_layout", "is_integer",
     "load_config", "make_config", "read_mapping", "save_config", "scenario_config", "section_from_dict",
-    "unique_pairs", "write_mapping",
+    "unique_pairs", "wind_switches", "write_mapping",
 ]

@@ -60,6 +60,17 @@ def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
     return dataclasses.field(default=default, metadata={"ge": ge, "gt": gt, "le": le, "lt": lt})
 
 
+def switch(default: bool) -> Any:
+    """A boolean field that turns a component on or off (`WindConfig`'s wind components): presets
+    name the components they turn on, and set every other switch off."""
+    return dataclasses.field(default=default, metadata={"switch": True})
+
+
+def switches(cls: type) -> tuple[str, ...]:
+    """The names of dataclass `cls`'s `switch` fields, in declaration order."""
+    return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("switch"))
+
+
 def describe_range(meta: typing.Mapping[str, Any]) -> str:
     """Human-readable range such as '>= 0 and < 1' from field metadata."""
     parts = [f"{op} {meta[key]:g}" for key, op in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"))

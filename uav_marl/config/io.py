@@ -13,20 +13,39 @@ from typing import Any, TypeVar
 
 import yaml
 
-from uav_marl.config.fields import ConfigError, did_you_mean, is_integer
-from uav_marl.config.sections import SECTIONS, EnvConfig
+from uav_marl.config.fields import ConfigError, did_you_mean, is_integer, switches
+from uav_marl.config.sections import SECTIONS, EnvConfig, WindConfig
 
 T = TypeVar("T")
 
-WIND_PRESETS: dict[str, dict[str, Any]] = {
-    "none": {"constant": False, "shear": False, "gust": False, "turbulence": False},
-    "constant": {"constant": True, "shear": False, "gust": False, "turbulence": False},
-    "shear": {"constant": False, "shear": True, "gust": False, "turbulence": False},
-    "gust": {"constant": False, "shear": False, "gust": True, "turbulence": False},
-    "turbulence": {"constant": False, "shear": False, "gust": False, "turbulence": True},
-    "paper": {"constant": True, "shear": True, "gust": True, "turbulence": True},
+WIND_PRESETS: dict[str, frozenset[str]] = {
+    "none": frozenset(),
+    "constant": frozenset({"constant"}),
+    "shear": frozenset({"shear"}),
+    "gust": frozenset({"gust"}),
+    "turbulence": frozenset({"turbulence"}),
+    "paper": frozenset({"constant", "shear", "gust", "turbulence"}),
 }
-"""Wind presets: each switches components on or off and keeps the paper's magnitudes."""
+"""Wind presets: the wind components each turns on, by their `WindConfig` switches. Every switch a
+preset does not name is off (a component added later too); the magnitudes stay the paper's."""
+
+
+def wind_switches(preset: str) -> dict[str, bool]:
+    """The `WindConfig` switches that wind preset `preset` sets: on for the components it names,
+    off for every other.
+
+    Raises:
+        ConfigError: for an unknown preset, or one naming a component that has no switch.
+    """
+    if preset not in WIND_PRESETS:
+        raise ConfigError(f"wind: unknown preset '{preset}'; allowed: {', '.join(WIND_PRESETS)}"
+                          f"{did_you_mean(preset, WIND_PRESETS)}")
+    named, known = WIND_PRESETS[preset], switches(WindConfig)
+    unknown = sorted(set(named) - set(known))
+    if unknown:
+        raise ConfigError(f"wind preset '{preset}': got {', '.join(unknown)}; allowed: the wind switches "
+                          f"{', '.join(known)}")
+    return {name: name in named for name in known}
 
 ENV_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -258,10 +277,7 @@ def make_config(config: EnvConfig | Mapping[str, Any] | str | os.PathLike | None
         if name is not None:
             data[section][name] = value
         elif isinstance(value, str) and section == "wind":
-            if value not in WIND_PRESETS:
-                raise ConfigError(f"wind: unknown preset '{value}'; allowed: {', '.join(WIND_PRESETS)}"
-                                  f"{did_you_mean(value, WIND_PRESETS)}")
-            data["wind"].update(WIND_PRESETS[value])
+            data["wind"].update(wind_switches(value))
         elif isinstance(value, SECTIONS[section]):
             data[section] = config_to_dict(value)
         elif isinstance(value, Mapping):

@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
-from uav_marl.config.fields import ConfigError, Section, bounded
+from uav_marl.config.fields import ConfigError, Section, bounded, switch
 
 Point = tuple[float, float]
 
@@ -95,10 +95,14 @@ class UAVConfig(Section):
 
 @dataclass(frozen=True)
 class WindConfig(Section):
-    """Horizontal wind: superposition of constant, shear, gust and AR(1) turbulence (SPEC section 3)."""
+    """Horizontal wind: superposition of constant, shear, gust and AR(1) turbulence (SPEC section 3).
+
+    Each wind component (`uav_marl.core.wind.WIND_COMPONENTS`) has a `switch` field here; a wind
+    preset turns on the components it names and every other switch off.
+    """
 
     section = "wind"
-    constant: bool = True
+    constant: bool = switch(True)
     """Enable the constant (mean) component."""
     constant_speed: float = bounded(6.5, ge=0.0, le=50.0)
     """Mean wind speed |v0| reached after the ramp (m/s)."""
@@ -106,13 +110,13 @@ class WindConfig(Section):
     """Steps over which the constant component ramps linearly from 0 to |v0| (0: no ramp)."""
     direction_deg: float | None = bounded(None, ge=-360.0, le=360.0)
     """Direction the wind blows towards, degrees from east; None: drawn uniformly per episode."""
-    shear: bool = True
+    shear: bool = switch(True)
     """Enable the slowly varying shear component (sinusoid along the mean direction)."""
     shear_amplitude: float = bounded(1.0, ge=0.0, le=50.0)
     """Shear amplitude (m/s)."""
     shear_period: float = bounded(180.0, gt=0.0, le=1e6)
     """Shear period (steps)."""
-    gust: bool = True
+    gust: bool = switch(True)
     """Enable the discrete half-sine gust."""
     gust_peak: float = bounded(2.5, ge=0.0, le=50.0)
     """Gust peak V_g (m/s)."""
@@ -120,7 +124,7 @@ class WindConfig(Section):
     """Gust onset t0 (step)."""
     gust_duration: int = bounded(8, ge=1, le=100000)
     """Gust duration T_g (steps)."""
-    turbulence: bool = True
+    turbulence: bool = switch(True)
     """Enable AR(1) turbulence on each axis."""
     turbulence_std: float = bounded(1.5, ge=0.0, le=50.0)
     """Stationary standard deviation of the turbulence per axis (m/s)."""

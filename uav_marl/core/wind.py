@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from uav_marl.config import Registry, WindConfig
+from uav_marl.config.fields import switches
 from uav_marl.core.geometry import unit_vector
 
 
@@ -25,16 +26,23 @@ class WindComponent:
 
     `sample` returns the component over an episode, (steps, batch, 2) in m/s, given the wind
     config, the steps ``t`` (float, shape (steps, 1, 1)), the batch size, the episode's wind
-    generator and the mean-direction unit vectors (1, batch, 2); it returns zeros when the
-    config switches it off. `switch` names the boolean `WindConfig` field that does so (None:
-    the component has none); `wind_profile` turns every switch on to draw all components.
+    generator and the mean-direction unit vectors (1, batch, 2). `switch` names the `WindConfig`
+    field, declared with `uav_marl.config.fields.switch`, that turns the component on: while it is
+    off, `sample_wind` does not call `sample` (it draws nothing) and the component is zero. Wind
+    presets name the switches they turn on; `wind_profile` turns every switch on to draw all
+    components.
 
     Components sample in registration order, so one registered later leaves the draws of the
     built-in ones unchanged.
     """
 
     sample: Callable[[WindConfig, np.ndarray, int, np.random.Generator, np.ndarray], np.ndarray]
-    switch: str | None = None
+    switch: str
+
+    def __post_init__(self) -> None:
+        if self.switch not in switches(WindConfig):
+            raise ValueError(f"WindComponent: switch {self.switch!r} is not a WindConfig switch; allowed: "
+                             f"{', '.join(switches(WindConfig))} (add the field with switch(default) first)")
 
 
 WIND_COMPONENTS: Registry[WindComponent] = Registry("wind components")
@@ -150,7 +158,7 @@ def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Gener
         config: wind settings.
         steps: number of steps (rows).
         batch: number of worlds.
-        rng: generator for the direction (when not fixed) and the random components.
+        rng: generator for the direction (when not fixed) and the random components that are on.
         direction_deg: fixed mean direction; None uses ``config.direction_deg`` and, when that
             is None too, draws one uniformly per world.
     """
@@ -159,8 +167,8 @@ def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Gener
                  else np.full(batch, np.deg2rad(fixed)))
     t = np.arange(steps, dtype=np.float64)[:, None, None]
     mean_dir = unit_vector(direction)[None]  # (1, batch, 2)
-    components = {name: component.sample(config, t, batch, rng, mean_dir)
-                  for name, component in WIND_COMPONENTS.items()}
+    components = {name: component.sample(config, t, batch, rng, mean_dir) if getattr(config, component.switch)
+                  else np.zeros((steps, batch, 2)) for name, component in WIND_COMPONENTS.items()}
     return WindProfile(components, direction)
 
 
@@ -168,10 +176,9 @@ def wind_profile(config: WindConfig | None = None, steps: int = 256, seed: int =
                  direction_deg: float = 0.0) -> WindProfile:
     """One world's wind over `steps` steps, for plotting the paper's Fig. 1.
 
-    Each component is returned whether or not `config` enables it in the composite, so the
-    four panels can always be drawn; pass a config to change magnitudes.
+    Every registered component is returned whether or not `config` switches it on, so that each
+    can be drawn; pass a config to change magnitudes.
     """
     config = config or WindConfig()
-    switches = [c.switch for c in WIND_COMPONENTS.values() if c.switch is not None]
-    everything_on = dataclasses.replace(config, **dict.fromkeys(switches, True))
+    everything_on = dataclasses.replace(config, **{c.switch: True for c in WIND_COMPONENTS.values()})
     return sample_wind(everything_on, steps, 1, np.random.default_rng(seed), direction_deg)

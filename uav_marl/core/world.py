@@ -36,7 +36,7 @@ from uav_marl.core.radio import (
 )
 from uav_marl.core.reward import REWARD_KINDS
 from uav_marl.core.state import global_state
-from uav_marl.core.wind import sample_wind
+from uav_marl.core.wind import WIND_COMPONENTS, sample_wind
 
 STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement", "jitter")
 PHYSICS_FIELDS = ("uav_position", "uav_position_estimate", "hotspot_centre", "ue_position", "wind",
@@ -111,19 +111,24 @@ MEMORY_LIMIT_BYTES = 4 * 2**30
 """The largest working set `World` accepts; beyond it construction fails, not a later step."""
 
 
-def check_memory(config: EnvConfig, batch_size: int) -> None:
-    """Refuse, with the numbers, a configuration whose arrays would not fit in memory.
+def memory_estimate(config: EnvConfig, batch_size: int) -> int:
+    """About how many bytes `World(config, batch_size)` holds.
 
-    The per-episode wind (5 arrays of steps x B x 2) and the per-step fading arrays (a few
-    of B x H x N x D x K float32) dominate; an estimate above MEMORY_LIMIT_BYTES is refused.
+    The per-episode wind (one array of steps x B x 2 per registered wind component, and their sum)
+    and the per-step fading arrays (a few of B x H x N x D x K float32) dominate.
     """
     links = batch_size * config.n_ues * config.n_uavs
-    episode = 5 * config.episode.max_steps * batch_size * 2 * 8
+    episode = (len(WIND_COMPONENTS) + 1) * config.episode.max_steps * batch_size * 2 * 8
     per_step = 6 * links * 8 + (4 * links * config.channel.n_prb * 4 if config.channel.fading else 0)
     steps = config.episode.max_steps
     sampler = FADING_SAMPLERS[config.channel.fading_sampler]
     fading = sampler.memory_bytes(links, steps, config.channel.n_prb) if config.channel.fading else 0
-    total = episode + per_step + fading
+    return episode + per_step + fading
+
+
+def check_memory(config: EnvConfig, batch_size: int) -> None:
+    """Refuse, with the numbers, a configuration whose `memory_estimate` is above MEMORY_LIMIT_BYTES."""
+    total = memory_estimate(config, batch_size)
     if total > MEMORY_LIMIT_BYTES:
         raise ConfigError(f"World: about {total / 2**30:.1f} GiB for batch_size={batch_size}, "
                          f"episode.max_steps={config.episode.max_steps}, {config.n_ues} UEs x {config.n_uavs} UAVs "

@@ -377,7 +377,7 @@ class EvaluateCommand:
     """Evaluate trained runs and controllers on eval-a, eval-b and random starts."""
 
     targets: tyro.conf.Positional[tuple[str, ...]]
-    """Run directories and/or controllers (static, hover_oracle, aoa_follow, position_oracle), each optionally as LABEL=TARGET; labels are unique (a run's default label is its folder name)."""  # noqa: E501
+    """Run directories and/or controllers (static, hover_oracle, aoa_follow, position_oracle, or another registered in CONTROLLERS), each optionally as LABEL=TARGET; labels are unique (a run's default label is its folder name)."""  # noqa: E501
     out: Path = Path("evaluation")
     """Folder for episodes.csv, summary.csv/.md, sweep.csv, trajectories.npz, evaluation.json: new, empty, or an earlier evaluation (replaced whole; other files in it are kept)."""  # noqa: E501
     scenarios: tuple[str, ...] = ("eval-a", "eval-b", "random")
@@ -460,7 +460,7 @@ def _report(argv: Sequence[str]) -> int:
 
 @dataclass
 class DemoCommand:
-    """Train TD3 and PPO (centralized), evaluate them with the four controllers, write the report."""
+    """Train TD3 and PPO (centralized), evaluate them with every registered controller, write the report."""
 
     out: Path = Path("demo-output")
     """Folder for the runs, the evaluation and the report (finished runs in it are reused)."""

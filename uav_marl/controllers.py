@@ -14,7 +14,9 @@
 Oracles get the world in `reset` and read only its public planning API: `World.upcoming`
 (the next hotspot centres, UE positions and wind) and the motion model's `displacement` /
 `move_for` (``world.kinematics``), besides the `WorldStep` they act on. They re-derive no physics.
-Controllers live in `CONTROLLERS` by name; `make_controller` builds one.
+Controllers live in `CONTROLLERS` by name; `make_controller` builds one. These four are built in; a
+new one is one registration (ARCHITECTURE.md's recipe), then a target of `uav-marl evaluate`, `animate`
+and the demo.
 """
 
 from __future__ import annotations

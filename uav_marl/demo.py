@@ -2,7 +2,7 @@
 
 Trains TD3 and PPO (centralized) on the chosen preset as a one-seed study through the study
 engine (Ray Tune, one core and one torch thread per trial, both side by side), evaluates both
-with the four controllers on eval-a, eval-b and random starts (plus the wind-speed sweep),
+with every registered controller on eval-a, eval-b and random starts (plus the wind-speed sweep),
 writes the reproduction report, and the study report in the format of `uav-marl study report`.
 A second call with the same output folder reuses finished trials and resumes interrupted ones.
 """

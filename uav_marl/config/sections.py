@@ -95,13 +95,11 @@ class UAVConfig(Section):
 
 @dataclass(frozen=True)
 class WindConfig(Section):
-    """Horizontal wind: superposition of constant, shear, gust and AR(1) turbulence (SPEC section 3).
-
-    Each wind component (`uav_marl.core.wind.WIND_COMPONENTS`) has a `switch` field here; a wind
-    preset turns on the components it names and every other switch off.
-    """
+    """Horizontal wind: superposition of constant, shear, gust and AR(1) turbulence (SPEC section 3)."""
 
     section = "wind"
+    # Each wind component (core.wind.WIND_COMPONENTS) has a switch() field; a wind preset turns on
+    # the components it names and every other switch off.
     constant: bool = switch(True)
     """Enable the constant (mean) component."""
     constant_speed: float = bounded(6.5, ge=0.0, le=50.0)

@@ -9,7 +9,9 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,study,rllib]"
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,study,rllib,torchrl,marl]"
+# BenchMARL without its torchvision and av (see constraints.txt); the marl extra brought the rest.
+	$(BIN)/python -m pip install --quiet --no-deps -c constraints.txt benchmarl
 	touch $(STAMP)
 
 demo: $(STAMP)  ## train TD3 and PPO (quick preset), evaluate against the controllers, write the report

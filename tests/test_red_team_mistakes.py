@@ -5,6 +5,8 @@ on the CLI, a ConfigError or TypeError in Python), or correct behaviour."""
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,8 @@ from uav_marl.core.world import World
 from uav_marl.env import parallel_env
 from uav_marl.study.spec import spec_from_dict
 from uav_marl.tables import markdown_table
+from uav_marl.train.config import make_train_config
+from uav_marl.train.runner import train
 
 
 def one_line_exit_2(argv: list[str], capsys) -> str:
@@ -24,6 +28,16 @@ def one_line_exit_2(argv: list[str], capsys) -> str:
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip() and "%|" not in line]
     assert code == 2 and len(err) == 1 and err[0].startswith("uav-marl: error: "), err
     return err[0]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory) -> Path:
+    """A finished smoke run (TD3, 4 episodes, checkpoints at 2 and 4), copied by the tests that damage it."""
+    return train(make_train_config("smoke"), tmp_path_factory.mktemp("red_team") / "run")
+
+
+def copy_run(smoke_run: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(smoke_run, tmp_path / "run", symlinks=True))
 
 
 def test_make_config_on_a_binary_file_is_a_config_error(tmp_path):
@@ -101,3 +115,38 @@ def test_study_report_before_any_trial_finished(tmp_path, capsys):
     (study / "study.yaml").write_text(yaml.safe_dump(spec))
     (study / "engine.json").write_text(json.dumps({"storage": None, "address": None, "reused": {}}))
     assert "no trial has finished yet" in one_line_exit_2(["study", "report", str(study)], capsys)
+
+
+@pytest.mark.parametrize("run_dir", ["/proc/uav-marl-run", "/sys/uav-marl-run", "/proc/self/uav-marl-run"])
+def test_a_run_dir_under_proc_or_sys_is_one_line(run_dir, capsys):
+    if not Path(run_dir).parent.is_dir():
+        pytest.skip(f"no {Path(run_dir).parent} here")
+    line = one_line_exit_2(["train", "--preset", "smoke", "--run-dir", run_dir], capsys)
+    assert f"{run_dir}: cannot be created" in line and "writable file system" in line
+
+
+@pytest.mark.parametrize("kind", ["directory", "symlink"])
+def test_a_run_lock_that_is_not_a_plain_file_is_refused_and_left_alone(smoke_run, tmp_path, kind, capsys):
+    run = copy_run(smoke_run, tmp_path)
+    lock = run / "run.lock"
+    lock.unlink(missing_ok=True)
+    if kind == "directory":
+        lock.mkdir()
+        (lock / "kept.txt").write_text("someone's\n")
+    else:
+        lock.symlink_to(tmp_path / "nowhere" / "lock")  # dangling
+    manifest = (run / "manifest.json").read_bytes()
+    line = one_line_exit_2(["train", "--resume", str(run), "--run.episodes", "6"], capsys)
+    assert f"run.lock: is a {kind}, not the run's lock file" in line and "remove it" in line
+    assert (run / "manifest.json").read_bytes() == manifest
+    if kind == "directory":
+        assert (lock / "kept.txt").read_text() == "someone's\n"
+    else:
+        assert lock.is_symlink() and not (tmp_path / "nowhere").exists()
+    fresh = tmp_path / "fresh"  # a new run into a folder holding only such a run.lock: the same line
+    fresh.mkdir()
+    if kind == "directory":
+        (fresh / "run.lock").mkdir()
+    else:
+        (fresh / "run.lock").symlink_to(tmp_path / "nowhere")
+    assert "not the run's lock file" in one_line_exit_2(["train", "--preset", "smoke", "--run-dir", str(fresh)], capsys)

@@ -571,14 +571,30 @@ class RunDir:
         The lock is an OS file lock (flock through `filelock`): the OS releases it when the
         holder exits or dies, so a lock left by a killed process never blocks. Whoever takes it
         first clears what a killed writer left half-written in checkpoints/ (`tidy_checkpoints`).
+
+        A directory that cannot be created or written (under /proc or /sys, say), or a run.lock
+        that is not a plain file (a directory, a symlink, dangling or not), is a one-line
+        RunDirError; nothing there is removed or followed.
         """
-        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunDirError(f"{self.path}: cannot be created ({err.strerror}); choose a --run-dir on a writable "
+                              "file system") from None
+        if self.lock_file.is_symlink() or (os.path.lexists(self.lock_file) and not self.lock_file.is_file()):
+            kind = "a symlink" if self.lock_file.is_symlink() else "a directory" if self.lock_file.is_dir() else \
+                "not a plain file"
+            raise RunDirError(f"{self.lock_file}: is {kind}, not the run's lock file (uav-marl writes a plain file "
+                              "there); remove it, then train again")
         lock = filelock.FileLock(self.lock_file, timeout=0, thread_local=False)
         try:
             lock.acquire()
         except filelock.Timeout:
             raise RunLockedError(f"{self.path} is in use by {self.lock_holder().describe()}; wait for it to "
                                  "finish or stop it (only one process may train in a run directory)") from None
+        except OSError as err:
+            raise RunDirError(f"{self.lock_file}: cannot be opened as the run's lock file ({err.strerror}); choose a "
+                              "--run-dir on a writable file system") from None
         try:
             started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
             write_text(self.lock_info_file, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),

@@ -11,7 +11,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from uav_marl.train.algorithms import PaperTD3, build_model, denormals_flushed, flushes_denormals
+from uav_marl.train.algorithms import build_model
+from uav_marl.train.algorithms.td3_model import PaperTD3, denormals_flushed, flushes_denormals
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.flat_update import FlatTD3Update

@@ -25,7 +25,7 @@ TOP_LEVEL_IMPORTS_ONLY = [*sorted((ROOT / "uav_marl" / "bench").glob("*.py")),
                           *sorted((ROOT / "uav_marl" / "study").glob("*.py")), ROOT / "uav_marl" / "demo.py",
                           *sorted((ROOT / "train").glob("*.py")), ROOT / "uav_marl" / "report.py",
                           ROOT / "uav_marl" / "animate.py",
-                          ROOT / "uav_marl" / "analysis.py", ROOT / "train" / "algorithms.py"]
+                          ROOT / "uav_marl" / "analysis.py", *sorted((ROOT / "train" / "algorithms").glob("*.py"))]
 """Application modules that import at the top of the file only (the rest follow, see the report)."""
 
 

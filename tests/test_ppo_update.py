@@ -21,7 +21,8 @@ from uav_marl.bench.ppo_update import SB3, VARIANTS, run_ppo_update
 from uav_marl.bench.writer import markers
 from uav_marl.config import ConfigError
 from uav_marl.study.spec import load_spec
-from uav_marl.train.algorithms import PaperPPO, build_model
+from uav_marl.train.algorithms import build_model
+from uav_marl.train.algorithms.ppo_model import PaperPPO
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.flat_ppo_update import FlatPPOUpdate

@@ -17,7 +17,8 @@ from stable_baselines3.td3.policies import TD3Policy
 from uav_marl.bench import td3_loop
 from uav_marl.bench.td3_loop import LEARNING, PARTS, REST, UPDATE, WARMUP, PartClock, instrumented, run_td3_loop
 from uav_marl.bench.writer import markers
-from uav_marl.train.algorithms import PaperTD3, PaperTD3Policy, ScheduledNormalNoise, build_model, draw_noise
+from uav_marl.train.algorithms import build_model
+from uav_marl.train.algorithms.td3_model import PaperTD3, PaperTD3Policy, ScheduledNormalNoise, draw_noise
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.runner import train

@@ -14,14 +14,8 @@ from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import VectorizedActionNoise
 
 from uav_marl.evaluation import run_episodes
-from uav_marl.train.algorithms import (
-    ClippedAdam,
-    ControllerWarmup,
-    ExplorationSchedule,
-    PaperTD3,
-    build_model,
-    td3_cadence,
-)
+from uav_marl.train.algorithms import ExplorationSchedule, build_model, update_cadence
+from uav_marl.train.algorithms.td3_model import ClippedAdam, ControllerWarmup, PaperTD3
 from uav_marl.train.config import load_train_config, make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.policy import TrainedPolicy, load_policy
@@ -117,11 +111,11 @@ def test_exploration_noise_follows_its_schedule_during_training(tmp_path):
 
 def test_update_to_data_cadence():
     config = make_train_config("smoke")
-    assert td3_cadence(config.td3.__class__(update_to_data=0.25), 8, 256) == (1, 2)
-    assert td3_cadence(config.td3.__class__(update_to_data=0.25), 1, 256) == (4, 1)
+    assert update_cadence(config.td3.__class__(update_to_data=0.25), 8, 256) == (1, 2)
+    assert update_cadence(config.td3.__class__(update_to_data=0.25), 1, 256) == (4, 1)
     with pytest.warns(UserWarning, match="realised as 0.5"):
-        assert td3_cadence(config.td3.__class__(update_to_data=0.3), 1, 256) == (2, 1)  # a divisor of 256
-    assert td3_cadence(config.td3.__class__(update_to_data=2.0), 3, 256) == (1, 6)
+        assert update_cadence(config.td3.__class__(update_to_data=0.3), 1, 256) == (2, 1)  # a divisor of 256
+    assert update_cadence(config.td3.__class__(update_to_data=2.0), 3, 256) == (1, 6)
 
 
 def test_n_step_returns_use_sb3_n_step_buffer():

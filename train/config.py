@@ -1,13 +1,13 @@
-"""Training configuration: TD3 and PPO hyperparameters (the paper's as defaults) and the run.
+"""Training configuration: the run, every registered algorithm's hyperparameters (the paper's as
+defaults; `uav_marl.train.algorithms` owns the sections) and the environment.
 
 Presets share one code path and differ in budget: ``paper`` (46k episodes of 256 steps,
 evaluation every 500 episodes), ``quick`` (a real learning run of minutes on 2 CPU cores) and
-``smoke`` (seconds, for tests).
+``smoke`` (seconds, for tests); each algorithm adds its own section's overrides to them.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -23,121 +23,14 @@ from uav_marl.config import (
     EnvConfig,
     config_from_dict,
     config_to_dict,
+    did_you_mean,
     make_config,
     read_mapping,
     section_from_dict,
     write_mapping,
 )
 from uav_marl.config.fields import Section, bounded
-
-Precision = Literal["fp32", "bf16"]
-"""Arithmetic of the hidden-to-hidden layers in TD3's and PPO's gradient updates (``td3.precision``,
-``ppo.precision``)."""
-
-
-@dataclass(frozen=True)
-class TD3Config(Section):
-    """TD3 as the paper describes it (SPEC section 7)."""
-
-    section = "td3"
-    learning_rate: float = bounded(3e-4, gt=0.0, le=1.0)
-    """Adam learning rate of actor and critics."""
-    hidden_layers: int = bounded(3, ge=1, le=8)
-    """Hidden layers of actor and critics."""
-    hidden_units: int = bounded(256, ge=1, le=4096)
-    """Units per hidden layer."""
-    buffer_size: int = bounded(1_000_000, ge=1, le=100_000_000)
-    """Replay buffer capacity (transitions)."""
-    batch_size: int = bounded(256, ge=1, le=65536)
-    """Minibatch size."""
-    gamma: float = bounded(0.99, ge=0.0, le=1.0)
-    """Discount factor."""
-    n_step_returns: int = bounded(1, ge=1, le=256)
-    """Rewards summed into each critic target before bootstrapping (1: the paper's TD3; more
-    uses SB3's n-step replay buffer, which spreads reward back faster)."""
-    tau: float = bounded(0.005, gt=0.0, le=1.0)
-    """Polyak coefficient of the target networks."""
-    max_grad_norm: float = bounded(1.0, gt=0.0, le=1e6)
-    """Gradient-norm clip applied to actor and critic updates."""
-    policy_delay: int = bounded(2, ge=1, le=100)
-    """Critic updates per actor (and target) update."""
-    target_noise: float = bounded(0.2, ge=0.0, le=10.0)
-    """Std of the target-policy smoothing noise."""
-    target_noise_clip: float = bounded(0.5, ge=0.0, le=10.0)
-    """Clip of the target-policy smoothing noise."""
-    exploration_start: float = bounded(0.2, ge=0.0, le=10.0)
-    """Initial std of the Gaussian exploration noise."""
-    exploration_end: float = bounded(0.05, ge=0.0, le=10.0)
-    """Final std of the exploration noise."""
-    exploration_decay: Literal["linear", "exponential", "constant"] = "linear"
-    """Shape of the decay from exploration_start to exploration_end."""
-    exploration_decay_fraction: float = bounded(0.5, gt=0.0, le=1.0)
-    """Share of the training steps over which the noise decays (then it stays at the end value)."""
-    warmup_steps: int = bounded(10_000, ge=0, le=100_000_000)
-    """Transitions of warm-up actions (warmup_policy) before learning starts (N_warm)."""
-    warmup_policy: Literal["uniform", "aoa_follow"] = "uniform"
-    """What acts during the warm-up: SB3's uniform random actions (the paper), or the aoa_follow
-    controller on the agents' own observations plus Gaussian noise of std warmup_noise."""
-    warmup_noise: float = bounded(0.3, ge=0.0, le=10.0)
-    """Std of the noise on the warm-up controller's actions (action units; clipped to the box)."""
-    update_to_data: float = bounded(1.0, gt=0.0, le=64.0)
-    """Gradient updates per collected transition; on CPU the updates set the wall-clock."""
-    precision: Precision = "fp32"
-    """Arithmetic of the gradient updates' hidden-to-hidden layers: 'fp32' as SB3; 'bf16' runs those
-    matmuls in bfloat16 (AMX / AVX-512 BF16 CPUs) with float32 weights, optimizer state, losses and
-    targets, on the flat update (BENCHMARKS.md has the speed, README Results the learning over seeds)."""
-    flat_update: bool = False
-    """Run the fp32 update with hand-written gradients over flat parameter buffers (FlatTD3Update) instead
-    of SB3's train(): bit for bit the same parameters, faster. 'bf16' always runs on it."""
-    fused_optimizer: bool = False
-    """Adam as torch's fused kernel (one pass over all parameters of a network) instead of its
-    per-tensor loop: the same algorithm, rounded differently."""
-    flush_denormal: bool = False
-    """Treat subnormal floats as zero during the gradient updates (the CPU's FTZ/DAZ modes, only
-    there): Adam's first moments of parameters whose gradients stay zero (dead ReLU units) decay
-    through the subnormal range, where arithmetic is many times slower. Only those moments change
-    (to zero); the parameters stayed bit for bit the same where measured (BENCHMARKS.md)."""
-
-
-@dataclass(frozen=True)
-class PPOConfig(Section):
-    """PPO with the paper's settings (SPEC section 7); the rest are SB3's defaults."""
-
-    section = "ppo"
-    learning_rate: float = bounded(3e-5, gt=0.0, le=1.0)
-    """Adam learning rate."""
-    hidden_layers: int = bounded(3, ge=1, le=8)
-    """Hidden layers of the policy and value networks."""
-    hidden_units: int = bounded(256, ge=1, le=4096)
-    """Units per hidden layer."""
-    gamma: float = bounded(0.99, ge=0.0, le=1.0)
-    """Discount factor."""
-    gae_lambda: float = bounded(0.95, ge=0.0, le=1.0)
-    """GAE lambda."""
-    n_steps: int = bounded(256, ge=1, le=1_000_000)
-    """Rollout length per environment before each update (256 = one episode)."""
-    batch_size: int = bounded(256, ge=1, le=1_000_000)
-    """Minibatch size."""
-    n_epochs: int = bounded(10, ge=1, le=1000)
-    """Passes over each rollout."""
-    clip_range: float = bounded(0.2, gt=0.0, le=10.0)
-    """PPO ratio clip."""
-    ent_coef: float = bounded(0.0, ge=0.0, le=10.0)
-    """Entropy bonus."""
-    vf_coef: float = bounded(0.5, ge=0.0, le=10.0)
-    """Value-loss weight."""
-    max_grad_norm: float = bounded(0.5, gt=0.0, le=1e6)
-    """Gradient-norm clip."""
-    precision: Precision = "fp32"
-    """Arithmetic of the minibatch updates' hidden-to-hidden layers: 'fp32' as SB3; 'bf16' runs those
-    matmuls in bfloat16 with float32 weights, optimizer state and losses, on the flat update. It pays
-    only on CPUs with bf16 matmul units (AMX, AVX-512 BF16); elsewhere it is slower (BENCHMARKS.md)."""
-    flat_update: bool = False
-    """Run the fp32 update with hand-written gradients through the MLPs over flat parameter buffers
-    (FlatPPOUpdate) instead of SB3's train(): bit for bit the same parameters. 'bf16' always runs on it."""
-    fused_optimizer: bool = False
-    """Adam as torch's fused kernel (one pass over all parameters) instead of its per-tensor loop: the
-    same algorithm, rounded differently."""
+from uav_marl.train.algorithms import ALGORITHMS, Algorithm
 
 
 @dataclass(frozen=True)
@@ -146,7 +39,7 @@ class RunConfig(Section):
 
     section = "run"
     algo: Annotated[Literal["td3", "ppo"], tyro.conf.arg(aliases=("--algo",))] = "td3"
-    """Algorithm."""
+    """Algorithm (a name of `uav_marl.train.algorithms.ALGORITHMS`)."""
     mode: Annotated[Literal["centralized", "shared"], tyro.conf.arg(aliases=("--mode",))] = "centralized"
     """'centralized': one agent controls all UAVs; 'shared': one policy acting for each UAV."""
     vec_env: Literal["native", "supersuit", "dummy"] = "native"
@@ -172,23 +65,72 @@ class RunConfig(Section):
     """Show a progress bar."""
 
     def _check(self) -> None:
+        if self.num_worlds > self.episodes:
+            self.fail("num_worlds", f"got {self.num_worlds}; allowed: at most run.episodes = {self.episodes} (every "
+                      f"world trains a whole episode in each round, so {self.num_worlds} worlds would train "
+                      f"{self.num_worlds} episodes)")
         if self.vec_env == "supersuit" and self.mode != "shared":
             self.fail("vec_env", "got 'supersuit'; allowed only with run.mode 'shared'")
         if self.vec_env == "dummy" and self.mode != "centralized":
             self.fail("vec_env", "got 'dummy'; allowed only with run.mode 'centralized'")
 
 
-TRAIN_SECTIONS = {"run": RunConfig, "td3": TD3Config, "ppo": PPOConfig}
+def train_sections() -> dict[str, type[Section]]:
+    """The sections of a TrainConfig but ``env``, by key: ``run``, then every registered algorithm's."""
+    return {"run": RunConfig, **{algorithm.key: algorithm.section for algorithm in ALGORITHMS.values()}}
 
 
-@dataclass(frozen=True)
-class TrainConfig(Section):
-    """A whole training run: run settings, both algorithms' hyperparameters, and the env."""
+def unknown_section(key: Any) -> ConfigError:
+    """The error for a key of a TrainConfig that is neither a section nor ``env``."""
+    valid = [*train_sections(), "env"]
+    return ConfigError(f"unknown key '{key}'{did_you_mean(key, valid)} Valid keys: {', '.join(valid)}")
 
-    run: RunConfig = dataclasses.field(default_factory=RunConfig)
-    td3: TD3Config = dataclasses.field(default_factory=TD3Config)
-    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
-    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+
+@dataclass(frozen=True, init=False)
+class TrainConfig:
+    """A whole training run: run settings, every registered algorithm's hyperparameters, and the env.
+
+    An algorithm's section is an attribute named by its key (``config.td3``); ``run.algo`` says
+    which one trains. Build one as ``TrainConfig(run=..., td3=..., env=...)`` (a section not given
+    has its defaults); ``dataclasses.replace(config, td3=...)`` works the same way.
+    """
+
+    run: RunConfig
+    env: EnvConfig
+    sections: tuple[Section, ...]
+    """Every registered algorithm's section, in the registry's order."""
+
+    def __init__(self, run: RunConfig | None = None, env: EnvConfig | None = None,
+                 sections: tuple[Section, ...] = (), **by_key: Section) -> None:
+        run = RunConfig() if run is None else run
+        env = EnvConfig() if env is None else env
+        for key, value, cls in (("run", run, RunConfig), ("env", env, EnvConfig)):
+            if not isinstance(value, cls):
+                raise ConfigError(f"{key}: got {type(value).__name__}; expected {cls.__name__}")
+        classes = {key: cls for key, cls in train_sections().items() if key != "run"}
+        given = {**{type(section).section: section for section in sections}, **by_key}
+        for key, value in given.items():
+            if key not in classes:
+                raise unknown_section(key)
+            if not isinstance(value, classes[key]):
+                raise ConfigError(f"{key}: got {type(value).__name__}; expected {classes[key].__name__}")
+        object.__setattr__(self, "run", run)
+        object.__setattr__(self, "env", env)
+        object.__setattr__(self, "sections", tuple(given.get(key) or cls() for key, cls in classes.items()))
+        self.algorithm.check(self)
+
+    def __getattr__(self, name: str) -> Any:
+        """The section of the registered algorithm whose key is `name` (``config.td3``)."""
+        if not name.startswith("_"):
+            for section in self.__dict__.get("sections", ()):
+                if section.section == name:
+                    return section
+        raise AttributeError(f"'{type(self).__name__}' object has no attribute '{name}'")
+
+    @property
+    def algorithm(self) -> Algorithm:
+        """The algorithm that ``run.algo`` names."""
+        return ALGORITHMS[self.run.algo]
 
     @property
     def rounds(self) -> int:
@@ -205,28 +147,12 @@ class TrainConfig(Section):
         """SB3 environments per world: 1 centralized, one per UAV shared."""
         return 1 if self.run.mode == "centralized" else self.env.n_uavs
 
-    def _check(self) -> None:
-        if self.run.algo == "td3":
-            td3 = self.td3
-            if td3.buffer_size < td3.batch_size:
-                raise ConfigError(f"td3.buffer_size: got {td3.buffer_size}; allowed: at least td3.batch_size = "
-                                  f"{td3.batch_size} (a batch is drawn from the buffer)")
-            if td3.warmup_steps >= self.total_steps:
-                raise ConfigError(f"td3.warmup_steps: got {td3.warmup_steps}; allowed: fewer than the run's "
-                                  f"{self.total_steps} environment steps, or TD3 never learns (lower it or "
-                                  "raise run.episodes)")
-
 
 TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "quick": {
         "run": {"num_worlds": 8, "episodes": 960, "eval_every_episodes": 80, "eval_episodes": 2,
                 "checkpoint_every_episodes": 160},
-        # The warm-up fills the buffer with aoa_follow's noisy actions instead of uniform ones: better
-        # final R_fair over 5 seeds (results/td3_quick_candidates_2, README Results).
-        "td3": {"buffer_size": 250_000, "warmup_steps": 8_192, "update_to_data": 0.25,
-                "exploration_decay_fraction": 0.6, "warmup_policy": "aoa_follow"},
-        "ppo": {"n_steps": 256, "batch_size": 512},
         # The paper's polar heading mapping puts its +-180 deg seam where a tanh actor saturates;
         # on this budget centralized TD3 then parks UAVs on the west edge (see README, Model).
         "env": {"uavs": {"action_mapping": "cartesian"}},
@@ -234,14 +160,18 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "smoke": {
         "run": {"num_worlds": 2, "episodes": 4, "eval_every_episodes": 2, "eval_episodes": 1,
                 "checkpoint_every_episodes": 2, "progress": False},
-        "td3": {"hidden_layers": 2, "hidden_units": 32, "buffer_size": 2_000, "batch_size": 32,
-                "warmup_steps": 32},
-        "ppo": {"hidden_layers": 2, "hidden_units": 32, "n_steps": 16, "batch_size": 32, "n_epochs": 2},
         "env": {"episode": {"max_steps": 16}},
     },
 }
-"""Training presets: overrides of the paper's settings. Each keeps the algorithms' paper
-hyperparameters except what the budget forces (network size, buffer, worlds, update ratio)."""
+"""Training presets: overrides of the paper's run and environment settings; each algorithm adds
+its own section's (`Algorithm.presets`). Each keeps the algorithms' paper hyperparameters except
+what the budget forces (network size, buffer, worlds, update ratio)."""
+
+
+def preset_overrides(name: str) -> dict[str, Any]:
+    """Training preset `name` as nested overrides of every section, the algorithms' included."""
+    return {**TRAIN_PRESETS[name], **{algorithm.key: dict(algorithm.presets[name])
+                                      for algorithm in ALGORITHMS.values() if name in algorithm.presets}}
 
 
 def merge_nested(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
@@ -305,20 +235,22 @@ def train_config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
     """
     if not isinstance(data, Mapping):
         raise ConfigError(f"train config: got {type(data).__name__}; expected a mapping")
-    sections: dict[str, Any] = dict(data)
-    for name, cls in TRAIN_SECTIONS.items():
-        if name in sections:
-            sections[name] = section_from_dict(cls, sections[name], f"{name}.")
-    if "env" in sections and not isinstance(sections["env"], EnvConfig):
-        sections["env"] = config_from_dict(sections["env"])
-    return section_from_dict(TrainConfig, sections)
+    classes = train_sections()
+    for key in data:
+        if key not in classes and key != "env":
+            raise unknown_section(key)
+    sections: dict[str, Any] = {key: section_from_dict(cls, data[key], f"{key}.")
+                                for key, cls in classes.items() if key in data}
+    if "env" in data:
+        sections["env"] = data["env"] if isinstance(data["env"], EnvConfig) else config_from_dict(data["env"])
+    return TrainConfig(**sections)
 
 
 def train_config_to_dict(config: TrainConfig) -> dict[str, Any]:
-    """Plain nested dict (for YAML/JSON) of a TrainConfig."""
-    data = {name: config_to_dict(getattr(config, name)) for name in TRAIN_SECTIONS}
-    data["env"] = config_to_dict(config.env)
-    return data
+    """Plain nested dict (for YAML/JSON) of a TrainConfig: run, each algorithm's section, env."""
+    return {"run": config_to_dict(config.run), **{section.section: config_to_dict(section)
+                                                  for section in config.sections},
+            "env": config_to_dict(config.env)}
 
 
 def _resolve_env(env: EnvConfig | Mapping[str, Any] | str | os.PathLike) -> EnvConfig | Mapping[str, Any] | str:
@@ -338,7 +270,7 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
                       **overrides: Any) -> TrainConfig:
     """Resolve a TrainConfig from a preset name (or a YAML/JSON file or mapping) and overrides.
 
-    A TrainConfig is sections (run, td3, ppo) plus ``env``, a nested EnvConfig: overrides of
+    A TrainConfig is sections (run and each algorithm's) plus ``env``, a nested EnvConfig: overrides of
     the training sections are set in the nested mapping and parsed by the config package's
     strict section parser, and ``env__...`` overrides go to `make_config`, the one resolver of
     environment overrides (wind presets, n_uavs, max_cycles and all).
@@ -348,7 +280,7 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
         env: the environment (an EnvConfig, mapping, env preset name or path) in place of the
             paper's; a training preset's own env overrides (such as smoke's short episodes)
             still apply on top.
-        **overrides: ``section=dict(...)`` or ``section__field=value`` for run/td3/ppo, and
+        **overrides: ``section=dict(...)`` or ``section__field=value`` for run and the algorithms, and
             ``env__<section>__<field>=value`` (any `make_config` override after ``env__``).
 
     Raises:
@@ -357,7 +289,7 @@ def make_train_config(preset: str | os.PathLike | Mapping[str, Any] | None = "pa
     preset_env: Mapping[str, Any] = {}
     if preset is None or (isinstance(preset, str) and preset in TRAIN_PRESETS):
         preset_env = TRAIN_PRESETS[preset or "paper"].get("env", {})
-        data = merge_nested(train_config_to_dict(TrainConfig()), TRAIN_PRESETS[preset or "paper"])
+        data = merge_nested(train_config_to_dict(TrainConfig()), preset_overrides(preset or "paper"))
     elif isinstance(preset, Mapping):
         data = train_config_to_dict(train_config_from_dict(preset))
     elif isinstance(preset, (str, os.PathLike)) and Path(preset).suffix in CONFIG_SUFFIXES:
@@ -421,11 +353,8 @@ def training_digest(config: TrainConfig) -> str:
     """SHA-256 of what training reads: the config without the hyperparameter sections of the
     algorithms it does not run (a PPO run never reads ``td3.*``). Runs with equal training digests
     train the same; `config_digest` tells configs apart."""
-    data = train_config_to_dict(config)
-    for field in dataclasses.fields(config):
-        if field.name not in ("run", "env", config.run.algo):
-            del data[field.name]
-    return _json_digest(data)
+    read = ("run", config.algorithm.key, "env")
+    return _json_digest({key: value for key, value in train_config_to_dict(config).items() if key in read})
 
 
 def config_differences(first: TrainConfig, second: TrainConfig) -> list[str]:

@@ -35,6 +35,9 @@ from torch.nn import functional as F
 threshold_backward = torch.ops.aten.threshold_backward  # ReLU's backward, as autograd calls it
 tanh_backward = torch.ops.aten.tanh_backward
 
+HIDDEN_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+"""The hidden layers' dtype of the flat updates by ``td3.precision`` / ``ppo.precision``."""
+
 
 def _views(tensors: Sequence[torch.Tensor], flat: torch.Tensor) -> list[torch.Tensor]:
     """Views of `flat` shaped and laid out like `tensors`, one after another."""

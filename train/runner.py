@@ -42,7 +42,7 @@ import uav_marl
 from uav_marl.config import EVAL_SCENARIOS
 from uav_marl.env import episode_metrics_from
 from uav_marl.evaluation import run_episodes
-from uav_marl.train.algorithms import build_model, learn_cadence, td3_cadence
+from uav_marl.train.algorithms import build_model, learn_cadence
 from uav_marl.train.checkpoint import load_checkpoint, load_run, read_checkpoint_state, save_checkpoint
 from uav_marl.train.config import (
     TrainConfig,
@@ -292,11 +292,7 @@ class Trainer:
         chunk_steps = learn_cadence(cfg, n_envs)
         episodes_per_chunk = chunk_steps // cfg.env.episode.max_steps * run.num_worlds
         total_chunks = state.get("total_chunks") or math.ceil(run.episodes / episodes_per_chunk)
-        if run.algo == "td3":
-            train_freq, gradient_steps = td3_cadence(cfg.td3, n_envs, cfg.env.episode.max_steps)
-            self.manifest["update_cadence"] = {
-                "train_freq_vector_steps": train_freq, "gradient_steps": gradient_steps,
-                "update_to_data": gradient_steps / (train_freq * n_envs)}
+        self.manifest.update(cfg.algorithm.manifest_entries(cfg, n_envs))
         log = MetricsLog(self.run, checkpoint=checkpoint)
         if log.counts != state["rows"]:
             raise RuntimeError(f"metrics rows {log.counts} after restoring, checkpoint says {state['rows']}")  # a bug

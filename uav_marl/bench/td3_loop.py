@@ -36,7 +36,7 @@ from uav_marl.bench.timing import machine_description, median_ratio
 from uav_marl.bench.writer import write_benchmarks
 from uav_marl.tables import markdown_table
 from uav_marl.train import checkpoint
-from uav_marl.train.algorithms import PaperTD3
+from uav_marl.train.algorithms.td3_model import PaperTD3
 from uav_marl.train.config import TrainConfig, make_train_config
 from uav_marl.train.flat_update import FlatTD3Update
 from uav_marl.train.metrics_log import MetricsLog

@@ -25,7 +25,8 @@ from stable_baselines3 import TD3
 from uav_marl.bench.timing import machine_description, median_ratio
 from uav_marl.bench.writer import write_benchmarks
 from uav_marl.tables import markdown_table
-from uav_marl.train.algorithms import build_model, denormals_flushed
+from uav_marl.train.algorithms import build_model
+from uav_marl.train.algorithms.td3_model import denormals_flushed
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 

@@ -100,18 +100,14 @@ def time_to_target(config: TrainConfig, run_dir: str | os.PathLike, label: str, 
 
 def run_settings(config: TrainConfig) -> str:
     """The settings of a training run that time-to-target compares, in one line."""
-    td3, reward = config.td3, config.env.reward
+    algorithm, reward = config.algorithm, config.env.reward
     default_reward = type(reward)()
-    settings = (f"{config.run.num_worlds} worlds, " + (f"{td3.hidden_layers}x{td3.hidden_units}, UTD "
-                f"{td3.update_to_data:g}, batch {td3.batch_size}" if config.run.algo == "td3" else
-                f"{config.ppo.hidden_layers}x{config.ppo.hidden_units}, n_steps {config.ppo.n_steps}, "
-                f"batch {config.ppo.batch_size}") + f", actions {config.env.uavs.action_mapping}, reward {reward.kind}")
+    settings = (f"{config.run.num_worlds} worlds, {algorithm.run_settings(config)}, "
+                f"actions {config.env.uavs.action_mapping}, reward {reward.kind}")
     if (reward.slope, reward.midpoint) != (default_reward.slope, default_reward.midpoint):
         settings += f" (slope {reward.slope:g}, midpoint {reward.midpoint:g})"
-    if config.run.algo == "td3" and td3.n_step_returns > 1:
-        settings += f", {td3.n_step_returns}-step returns"
-    if config.run.algo == "td3" and td3.warmup_policy != "uniform":
-        settings += f", {td3.warmup_policy} warm-up"
+    for note in algorithm.setting_notes(config):
+        settings += f", {note}"
     if config.run.torch_threads > 1:
         settings += f", {config.run.torch_threads} torch threads"
     return settings

@@ -1,4 +1,5 @@
-"""TD3 and PPO as the paper uses them, built on stable-baselines3 by subclassing (SPEC section 8).
+"""The SB3 side of the paper's TD3 (SPEC section 8): `PaperTD3`, built on stable-baselines3's TD3
+by subclassing. `uav_marl.train.algorithms.td3` is the rest of what uav-marl knows about TD3.
 
 SB3's TD3 lacks two things the paper has:
 
@@ -14,41 +15,32 @@ with a controller's noisy actions instead of uniform ones (`ControllerWarmup`).
 `PaperTD3` also has a faster gradient update, `FlatTD3Update` (hand-written gradients over flat
 parameter buffers, bit for bit SB3's update): ``td3.flat_update`` runs it in float32,
 ``td3.precision = "bf16"`` with bfloat16 hidden layers; ``td3.fused_optimizer`` hands Adam
-``fused=True``; ``td3.flush_denormal`` flushes subnormal floats to zero while it runs. `PaperPPO` is SB3's PPO
-with the same kind of opt-in update, `FlatPPOUpdate` (``ppo.flat_update``, ``ppo.precision``).
-
-The algorithms live in `ALGORITHMS` by the name of ``run.algo``: each `Algorithm` says how to
-build the model for a run, which SB3 class loads it, and how many vector steps one training
-cycle takes. A new algorithm (e.g. SAC) is one entry here plus its name in ``RunConfig.algo``
-and a hyperparameter section in `uav_marl.train.config` (ARCHITECTURE.md has the recipe).
+``fused=True``; ``td3.flush_denormal`` flushes subnormal floats to zero while it runs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import warnings
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
-from typing import Any, ClassVar, get_args
+from collections.abc import Iterator
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO, TD3
-from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3 import TD3
 from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.td3.policies import TD3Policy
 
-from uav_marl.config import EnvConfig, Registry
+from uav_marl.config import EnvConfig
 from uav_marl.controllers import AoAFollow
 from uav_marl.core.observation import ObservationEncoder
-from uav_marl.train.config import Precision, TD3Config, TrainConfig
-from uav_marl.train.flat_ppo_update import FlatPPOUpdate
-from uav_marl.train.flat_update import FlatTD3Update
+from uav_marl.train.algorithms.base import PRECISIONS, update_cadence
+from uav_marl.train.algorithms.td3 import ExplorationSchedule
+from uav_marl.train.config import TrainConfig
+from uav_marl.train.flat_update import HIDDEN_DTYPES, FlatTD3Update
 
 
 class ClippedAdam(torch.optim.Adam):
@@ -66,34 +58,6 @@ class ClippedAdam(torch.optim.Adam):
         grads = [p for group in self.param_groups for p in group["params"] if p.grad is not None]
         self.last_grad_norm = float(torch.nn.utils.clip_grad_norm_(grads, self.max_grad_norm))
         return super().step(closure)
-
-
-@dataclass(frozen=True)
-class ExplorationSchedule:
-    """Std of the exploration noise as a function of the environment step.
-
-    It moves from `start` to `end` over the first `decay_fraction` of `total_steps`
-    ('linear' or 'exponential'), then stays at `end`; 'constant' stays at `start`.
-    """
-
-    start: float
-    end: float
-    kind: str
-    decay_fraction: float
-    total_steps: int
-
-    @classmethod
-    def from_config(cls, config: TD3Config, total_steps: int) -> ExplorationSchedule:
-        return cls(config.exploration_start, config.exploration_end, config.exploration_decay,
-                   config.exploration_decay_fraction, total_steps)
-
-    def __call__(self, step: int) -> float:
-        if self.kind == "constant":
-            return self.start
-        progress = min(1.0, step / max(1.0, self.decay_fraction * self.total_steps))
-        if self.kind == "linear" or self.start <= 0.0 or self.end <= 0.0:
-            return self.start + (self.end - self.start) * progress
-        return self.start * (self.end / self.start) ** progress
 
 
 class ScheduledNormalNoise(ActionNoise):
@@ -143,12 +107,6 @@ class ControllerWarmup:
         n_envs = observations.shape[0]
         actions = self.controller.act_on(observations.reshape(n_envs, -1, self.obs_dim)).reshape(n_envs, -1)
         return actions + rng.normal(0.0, self.noise, actions.shape)
-
-
-PRECISIONS: tuple[str, ...] = get_args(Precision)
-"""The hidden-layer arithmetics of `PaperTD3`'s update (``td3.precision``)."""
-
-HIDDEN_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
 SUBNORMAL = 1e-310
@@ -215,6 +173,33 @@ class PaperTD3(TD3):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_flat_update"]
+
+    @classmethod
+    def from_config(cls, config: TrainConfig, venv: VecEnv) -> PaperTD3:
+        """The paper's TD3 of `config` (with `ClippedAdam` and the exploration schedule) on `venv`,
+        seeded with ``run.seed``."""
+        run, td3 = config.run, config.td3
+        train_freq, gradient_steps = update_cadence(td3, venv.num_envs, config.env.episode.max_steps)
+        # The n-step buffer is named here, not through `n_steps`, so that a saved model reloads
+        # with the same buffer (SB3 warns when both are set, as they are after a load).
+        n_step = td3.n_step_returns > 1
+        return cls(
+            "MlpPolicy", venv, learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
+            learning_starts=td3.warmup_steps, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
+            replay_buffer_class=NStepReplayBuffer if n_step else None,
+            replay_buffer_kwargs={"n_steps": td3.n_step_returns, "gamma": td3.gamma} if n_step else None,
+            train_freq=(train_freq, "step"), gradient_steps=gradient_steps,
+            action_noise=ScheduledNormalNoise(venv.action_space.shape[0], td3.exploration_start),
+            policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
+            target_noise_clip=td3.target_noise_clip,
+            policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
+                           "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm,
+                                                **({"fused": True} if td3.fused_optimizer else {})}},
+            exploration=ExplorationSchedule.from_config(td3, config.total_steps), precision=td3.precision,
+            flat_update=td3.flat_update, flush_denormal=td3.flush_denormal,
+            warmup=ControllerWarmup(config.env, td3.warmup_noise) if td3.warmup_policy == "aoa_follow" else None,
+            seed=run.seed, device="cpu", verbose=0,
+        )
 
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -315,167 +300,3 @@ class PaperTD3(TD3):
     def _on_step(self) -> None:
         super()._on_step()
         self._apply_exploration()
-
-
-def td3_cadence(config: TD3Config, n_envs: int, episode_steps: int) -> tuple[int, int]:
-    """(train_freq in vector steps, gradient_steps) that realise the update-to-data ratio.
-
-    Every vector step collects `n_envs` transitions; train_freq is kept a divisor of the
-    episode length so that training chunks end on episode boundaries.
-    """
-    per_step = config.update_to_data * n_envs
-    if per_step >= 1.0:
-        cadence = 1, round(per_step)
-    else:
-        wanted = max(1, round(1.0 / per_step))
-        cadence = max(d for d in range(1, wanted + 1) if episode_steps % d == 0), 1
-    achieved = cadence[1] / (cadence[0] * n_envs)
-    if abs(achieved - config.update_to_data) > 0.1 * config.update_to_data:
-        warnings.warn(f"td3.update_to_data = {config.update_to_data:g} realised as {achieved:g} "
-                      f"({cadence[1]} updates every {cadence[0]} steps of {n_envs} envs)", stacklevel=2)
-    return cadence
-
-
-@dataclass(frozen=True)
-class Algorithm:
-    """A training algorithm of the runner.
-
-    Attributes:
-        build: ``(config, venv) -> model``, the configured model on `venv`, seeded with ``run.seed``.
-        model_class: the SB3 class whose ``load`` reads a saved model.
-        cycle: ``(config, n_envs) -> vector steps`` of one collect-and-train cycle (the runner's
-            chunks are whole episodes and whole cycles).
-    """
-
-    build: Callable[[TrainConfig, VecEnv], BaseAlgorithm]
-    model_class: type[BaseAlgorithm]
-    cycle: Callable[[TrainConfig, int], int]
-
-
-ALGORITHMS: Registry[Algorithm] = Registry("run.algo")
-"""Training algorithms by the name of ``run.algo``."""
-
-
-def build_td3(config: TrainConfig, venv: VecEnv) -> PaperTD3:
-    """The paper's TD3 (`PaperTD3` with `ClippedAdam` and the exploration schedule) on `venv`."""
-    run, td3 = config.run, config.td3
-    train_freq, gradient_steps = td3_cadence(td3, venv.num_envs, config.env.episode.max_steps)
-    # The n-step buffer is named here, not through `n_steps`, so that a saved model reloads
-    # with the same buffer (SB3 warns when both are set, as they are after a load).
-    n_step = td3.n_step_returns > 1
-    return PaperTD3(
-        "MlpPolicy", venv, learning_rate=td3.learning_rate, buffer_size=td3.buffer_size,
-        learning_starts=td3.warmup_steps, batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma,
-        replay_buffer_class=NStepReplayBuffer if n_step else None,
-        replay_buffer_kwargs={"n_steps": td3.n_step_returns, "gamma": td3.gamma} if n_step else None,
-        train_freq=(train_freq, "step"), gradient_steps=gradient_steps,
-        action_noise=ScheduledNormalNoise(venv.action_space.shape[0], td3.exploration_start),
-        policy_delay=td3.policy_delay, target_policy_noise=td3.target_noise,
-        target_noise_clip=td3.target_noise_clip,
-        policy_kwargs={"net_arch": [td3.hidden_units] * td3.hidden_layers, "optimizer_class": ClippedAdam,
-                       "optimizer_kwargs": {"max_grad_norm": td3.max_grad_norm,
-                                            **({"fused": True} if td3.fused_optimizer else {})}},
-        exploration=ExplorationSchedule.from_config(td3, config.total_steps), precision=td3.precision,
-        flat_update=td3.flat_update, flush_denormal=td3.flush_denormal,
-        warmup=ControllerWarmup(config.env, td3.warmup_noise) if td3.warmup_policy == "aoa_follow" else None,
-        seed=run.seed, device="cpu", verbose=0,
-    )
-
-
-class PaperPPO(PPO):
-    """SB3's PPO, whose minibatch updates can run on `FlatPPOUpdate` (hand-written gradients through the
-    MLPs over flat parameter buffers); with 'fp32' and no flat update it is SB3's PPO as it is.
-
-    Args:
-        precision: the hidden layers' arithmetic, 'fp32' or 'bf16' (which runs on `FlatPPOUpdate`).
-        flat_update: train 'fp32' with `FlatPPOUpdate` instead of SB3's ``train``.
-    """
-
-    def __init__(self, *args: Any, precision: str = "fp32", flat_update: bool = False, **kwargs: Any) -> None:
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision: got {precision!r}; allowed: {', '.join(PRECISIONS)}")
-        self.precision = precision
-        self.flat_update = flat_update
-        self._flat_update: FlatPPOUpdate | None = None
-        super().__init__(*args, **kwargs)
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_flat_update"]
-
-    def train(self) -> None:
-        """SB3's PPO update, or the same update through `FlatPPOUpdate` (the same minibatches, drawn
-        as SB3 draws them, and the same logged values)."""
-        if self.precision == "fp32" and not self.flat_update:
-            super().train()
-            return
-        if self.clip_range_vf is not None or self.target_kl is not None or not self.normalize_advantage or self.use_sde:
-            raise ValueError("the flat PPO update supports normalised advantages without value clipping, KL "
-                             "early stop or gSDE (what uav-marl's PPO uses)")
-        update = self._flat_update
-        if update is None or update.policy is not self.policy or not update.is_current():
-            update = self._flat_update = FlatPPOUpdate(self.policy, HIDDEN_DTYPES[self.precision])
-        update.refresh_if_changed()  # e.g. set_parameters() loaded weights in place
-        self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)
-        stats = []
-        for _ in range(self.n_epochs):
-            epoch = [update.step(data, clip_range, self.ent_coef, self.vf_coef, self.max_grad_norm)
-                     for data in self.rollout_buffer.get(self.batch_size)]
-            stats += epoch
-            self._n_updates += 1
-        buffer = self.rollout_buffer
-        for key, name in (("entropy_loss", "entropy_loss"), ("policy_gradient_loss", "policy_loss"),
-                          ("value_loss", "value_loss"), ("clip_fraction", "clip_fraction")):
-            self.logger.record(f"train/{key}", np.mean([getattr(s, name).item() for s in stats]))
-        self.logger.record("train/approx_kl", np.mean([s.approx_kl.numpy() for s in epoch]))  # SB3: the last epoch's
-        self.logger.record("train/loss", stats[-1].loss.item())
-        self.logger.record("train/explained_variance",
-                           explained_variance(buffer.values.flatten(), buffer.returns.flatten()))
-        self.logger.record("train/std", torch.exp(self.policy.log_std).mean().item())
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/clip_range", clip_range)
-
-
-def build_ppo(config: TrainConfig, venv: VecEnv) -> PaperPPO:
-    """SB3's PPO with the paper's settings on `venv` (`PaperPPO`: SB3's update unless ``ppo.precision``
-    or ``ppo.flat_update`` picks the flat one)."""
-    ppo = config.ppo
-    layers = [ppo.hidden_units] * ppo.hidden_layers
-    return PaperPPO(
-        "MlpPolicy", venv, learning_rate=ppo.learning_rate, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
-        n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
-        ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
-        policy_kwargs={"net_arch": {"pi": layers, "vf": layers},
-                       **({"optimizer_kwargs": {"fused": True}} if ppo.fused_optimizer else {})},
-        precision=ppo.precision, flat_update=ppo.flat_update, seed=config.run.seed, device="cpu", verbose=0,
-    )
-
-
-def td3_cycle(config: TrainConfig, n_envs: int) -> int:
-    """Vector steps between TD3's training calls (its train_freq)."""
-    return td3_cadence(config.td3, n_envs, config.env.episode.max_steps)[0]
-
-
-def ppo_cycle(config: TrainConfig, n_envs: int) -> int:
-    """Vector steps of one PPO rollout."""
-    return config.ppo.n_steps
-
-
-ALGORITHMS.register("td3", Algorithm(build=build_td3, model_class=PaperTD3, cycle=td3_cycle))
-ALGORITHMS.register("ppo", Algorithm(build=build_ppo, model_class=PaperPPO, cycle=ppo_cycle))
-
-
-def build_model(config: TrainConfig, venv: VecEnv) -> BaseAlgorithm:
-    """The configured algorithm (``run.algo``) on `venv`, seeded with ``run.seed``."""
-    return ALGORITHMS[config.run.algo].build(config, venv)
-
-
-def algorithm_class(algo: str) -> type[BaseAlgorithm]:
-    """The SB3 class that loads a saved model of `algo`."""
-    return ALGORITHMS[algo].model_class
-
-
-def learn_cadence(config: TrainConfig, n_envs: int) -> int:
-    """Vector steps per training chunk: a whole number of episodes and of training cycles."""
-    return math.lcm(config.env.episode.max_steps, ALGORITHMS[config.run.algo].cycle(config, n_envs))

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 import yaml
 
-from uav_marl import ConfigError, make_config
+from uav_marl import ConfigError, cli, evaluation, make_config
 from uav_marl.cli import main
+from uav_marl.controllers import make_controller
 from uav_marl.core.world import World
 from uav_marl.env import parallel_env
 from uav_marl.study.spec import spec_from_dict
@@ -34,6 +35,15 @@ def one_line_exit_2(argv: list[str], capsys) -> str:
 def smoke_run(tmp_path_factory) -> Path:
     """A finished smoke run (TD3, 4 episodes, checkpoints at 2 and 4), copied by the tests that damage it."""
     return train(make_train_config("smoke"), tmp_path_factory.mktemp("red_team") / "run")
+
+
+@pytest.fixture(scope="module")
+def static_evaluation(tmp_path_factory) -> Path:
+    """An evaluation of the static controller (one episode of eval-a, no sweep)."""
+    out = tmp_path_factory.mktemp("red_team_evaluation") / "evaluation"
+    assert main(["evaluate", "static", "--out", str(out), "--episodes", "1", "--no-sweep",
+                 "--scenarios", "eval-a"]) == 0
+    return out
 
 
 def copy_run(smoke_run: Path, tmp_path: Path) -> Path:
@@ -150,3 +160,30 @@ def test_a_run_lock_that_is_not_a_plain_file_is_refused_and_left_alone(smoke_run
     else:
         (fresh / "run.lock").symlink_to(tmp_path / "nowhere")
     assert "not the run's lock file" in one_line_exit_2(["train", "--preset", "smoke", "--run-dir", str(fresh)], capsys)
+
+
+UNWRITABLE = [("/proc/uav-marl-out", "cannot be written"), ("/sys/uav-marl-out", "cannot be written"),
+              ("{tmp}/a_file/out", "a_file: is a file, so"), ("{tmp}/dangling/out", "dangling: is a dangling symlink")]
+
+
+@pytest.mark.parametrize(("out", "expected"), UNWRITABLE, ids=["proc", "sys", "under-a-file", "under-a-dangling-link"])
+def test_an_unwritable_out_is_refused_before_any_work(out, expected, static_evaluation, tmp_path, monkeypatch,
+                                                       capsys):
+    out = out.format(tmp=tmp_path)
+    if not Path(out).parent.is_dir() and not out.startswith(str(tmp_path)):
+        pytest.skip(f"no {Path(out).parent} here")
+    (tmp_path / "a_file").write_text("notes\n")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the evaluation started before --out was checked")
+
+    monkeypatch.setattr(cli, "resolve_policies", no_work)
+    monkeypatch.setattr(evaluation, "run_episodes", no_work)
+    line = one_line_exit_2(["evaluate", "static", "--out", out], capsys)
+    assert expected in line and "choose another --out" in line
+    with pytest.raises(ConfigError, match=expected):
+        evaluation.run_evaluation({"static": make_controller("static", make_config())}, make_config(), {}, out)
+    assert expected in one_line_exit_2(["report", "--evaluation", str(static_evaluation), "--out", out],
+                                       capsys)
+    assert (tmp_path / "a_file").read_text() == "notes\n" and not (tmp_path / "nowhere").exists()

@@ -21,6 +21,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,6 +116,25 @@ def check_distinct(name: str, values: Sequence[Any], allowed: Sequence[Any] | No
     if repeated:
         raise ConfigError(f"{name}: {', '.join(repeated)} given more than once; list each once")
     return values
+
+
+def check_writable_folder(path: str | os.PathLike, option: str = "--out") -> None:
+    """Raise a one-line ConfigError unless a folder can be made (or written) at `path`: checked
+    before any work by creating and removing a temporary folder where it would be written
+    (permissions alone do not tell: root may write everywhere but /proc and /sys refuse it)."""
+    path = Path(path)
+    anchor = path
+    while not os.path.lexists(anchor) and anchor != anchor.parent:
+        anchor = anchor.parent
+    if not anchor.is_dir():
+        what = "a dangling symlink" if anchor.is_symlink() and not anchor.exists() else "a file"
+        where = "" if anchor == path else f", so {path} cannot be made"
+        raise ConfigError(f"{anchor}: is {what}{where}; choose another {option}")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".uav-marl-probe-", dir=anchor))
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot be written ({err.strerror}); choose another {option} on a writable file "
+                          "system") from None
 
 
 def check_labels(labels: Sequence[str]) -> None:
@@ -343,12 +363,14 @@ class EvaluationDir:
         return self
 
     def check_new(self) -> None:
-        """Raise unless an evaluation may be written here (new, empty, or an earlier evaluation)."""
+        """Raise unless an evaluation may be written here (new, empty, or an earlier evaluation;
+        and writable: checked before any work, `check_writable_folder`)."""
         if self.path.exists() and not self.path.is_dir():
             raise ConfigError(f"{self.path}: is a file; choose a folder for the evaluation")
         if self.path.is_dir() and not self.is_evaluation() and any(self.path.iterdir()):
             raise ConfigError(f"{self.path}: exists and holds other files; choose a new or empty folder (an "
                               "earlier evaluation there would be replaced)")
+        check_writable_folder(self.path)
 
     def info(self) -> dict[str, Any]:
         self.check()
@@ -541,6 +563,7 @@ __all__ = [
     "check_count",
     "check_distinct",
     "check_labels",
+    "check_writable_folder",
     "evaluate",
     "load_trajectories",
     "markdown_summary",

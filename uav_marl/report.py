@@ -28,7 +28,14 @@ from matplotlib.figure import Figure
 
 from uav_marl.config import ConfigError, EnvConfig, atomic_path, atomic_write_text, config_from_dict
 from uav_marl.core.wind import wind_profile
-from uav_marl.evaluation import SUMMARY_METRICS, EvaluationDir, Trajectory, training_note, training_notes
+from uav_marl.evaluation import (
+    SUMMARY_METRICS,
+    EvaluationDir,
+    Trajectory,
+    check_writable_folder,
+    training_note,
+    training_notes,
+)
 from uav_marl.render import colour
 from uav_marl.tables import markdown_table
 from uav_marl.train.config import TrainConfig
@@ -60,7 +67,7 @@ def _report_files(out: Path) -> set[str] | None:
 
 def check_report_out(out: str | os.PathLike) -> set[str]:
     """Raise unless a report may be written into `out`: a new or empty folder, or an earlier
-    report (its files are returned), not inside a run directory."""
+    report (its files are returned), not inside a run directory, and writable."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: is a file; choose a folder for the report")
@@ -68,6 +75,7 @@ def check_report_out(out: str | os.PathLike) -> set[str]:
     if run is not None:
         raise ConfigError(f"{out}: is inside the run directory {run.path}; write the report outside run directories "
                           "(a run directory holds only what its training writes)")
+    check_writable_folder(out)
     if not out.is_dir() or not any(out.iterdir()):
         return set()
     previous = _report_files(out)

@@ -13,6 +13,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from uav_marl import parallel_env
+from uav_marl.bench.torchrl_env import run_torchrl_env
+from uav_marl.bench.writer import markers
 from uav_marl.config import make_config
 from uav_marl.core import World
 from uav_marl.torchrl import GROUP, UAVTorchRLEnv
@@ -145,3 +147,15 @@ def test_device_holds_every_tensor_and_bad_arguments_are_refused():
         UAVTorchRLEnv(num_worlds=0)
     with pytest.raises(ValueError, match="seed: got -1"):
         env.set_seed(-1)
+
+
+@pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested")
+def test_benchmark_writes_its_block_only(tmp_path):
+    out = tmp_path / "BENCHMARKS.md"
+    out.write_text("# Benchmarks\n\nhand-written notes\n")
+    body = run_torchrl_env(out, num_worlds=2, repeats=1, min_seconds=0.01)
+    text = out.read_text()
+    start, end = markers("torchrl-env")
+    assert text.startswith("# Benchmarks\n\nhand-written notes\n") and f"{start}\n{body}\n{end}" in text
+    assert "| env | worlds per call | env steps/s | x wrapper |" in body
+    assert "| UAVTorchRLEnv(num_worlds=2, seeding='per_world') | 2 |" in body

@@ -247,6 +247,9 @@ class BenchCommand:
     ppo_update: bool = False
     """Instead, measure PPO training transitions/s of SB3's PPO against our flat fp32 and bf16 update paths
     (~5 min)."""
+    torchrl: bool = False
+    """Instead, measure TorchRL env steps/s of the native batched env (B = 64) against TorchRL's PettingZooWrapper
+    (~1 min; needs the torchrl extra)."""
     td3_loop: bool = False
     """Instead, profile a shortened quick TD3 trial on the fast update path by part of its loop (environment,
     acting, replay buffer, update, evaluation, checkpoints, logging) against its update alone (8,192 updates:
@@ -272,6 +275,10 @@ def _bench(argv: Sequence[str]) -> int:
         from uav_marl.bench.ppo_update import run_ppo_update
 
         print(run_ppo_update(command.out))
+    elif command.torchrl:
+        from uav_marl.bench.torchrl_env import run_torchrl_env
+
+        print(run_torchrl_env(command.out))
     elif command.td3_loop:
         from uav_marl.bench.td3_loop import run_td3_loop
 

@@ -22,8 +22,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from uav_marl.bench.time_to_target import first_reaching
 from uav_marl.config import ConfigError
+from uav_marl.evaluation_targets import first_reaching
 from uav_marl.study import stats
 from uav_marl.study.report import code_note, code_summary
 from uav_marl.study.spec import STUDY_PRESETS, load_spec, spec_from_dict

@@ -17,9 +17,7 @@ import datetime
 import logging
 import math
 import os
-import platform
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -27,21 +25,16 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-import gymnasium
-import numpy
-import pettingzoo
-import stable_baselines3
-import supersuit
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure as configure_sb3_logger
 from tqdm import tqdm
 
-import uav_marl
 from uav_marl.config import EVAL_SCENARIOS
 from uav_marl.env import episode_metrics_from
 from uav_marl.evaluation import run_episodes
+from uav_marl.provenance import code_revision, package_versions
 from uav_marl.train.algorithms import build_model, learn_cadence
 from uav_marl.train.checkpoint import load_checkpoint, load_run, read_checkpoint_state, save_checkpoint
 from uav_marl.train.config import (
@@ -59,31 +52,6 @@ from uav_marl.train.rundir import RunDir, RunDirError, sha256
 logger = logging.getLogger(__name__)
 
 StopRule = Callable[[dict[str, Any], list[dict[str, Any]]], bool]
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of Python and the packages a result depends on."""
-    return {"python": platform.python_version(), "uav_marl": uav_marl.__version__, "numpy": numpy.__version__,
-            "torch": torch.__version__, "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "supersuit": getattr(supersuit, "__version__", "?")}
-
-
-def code_revision() -> str | None:
-    """The git commit of the checkout this process imports uav_marl from, with "+dirty" when its
-    tracked files differ from that commit; None where that cannot be told (an installed copy, no git)."""
-    root = Path(uav_marl.__file__).resolve().parents[1]
-    if not (root / ".git").exists():
-        return None
-    try:
-        def git(*args: str) -> str:
-            # --no-optional-locks: no index refresh, so runs starting side by side never contend for it
-            return subprocess.run(["git", "--no-optional-locks", "-C", str(root), *args], capture_output=True,
-                                  text=True, check=True, timeout=30).stdout.strip()
-
-        commit, changes = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return commit + ("+dirty" if changes else "")
 
 
 def code_revisions(manifest: Mapping[str, Any]) -> list[str | None] | None:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from uav_marl.config import atomic_write_text
 from uav_marl.controllers import CONTROLLERS, make_controller
-from uav_marl.evaluation import run_evaluation
+from uav_marl.evaluation import SWEEP_SPEEDS, run_evaluation
 from uav_marl.report import report_from_folders
 from uav_marl.study.engine import run_study
 from uav_marl.study.report import write_study_report
@@ -42,7 +42,7 @@ def run_demo(out: str | os.PathLike = "demo-output", preset: str = "quick", seed
     policies = {algo: load_policy(run.path, name=algo) for algo, run in runs.items()}
     policies.update({name: make_controller(name, config) for name in CONTROLLERS})
     evaluation = run_evaluation(policies, config, {a: a for a in ALGORITHMS}, out / "evaluation", episodes=episodes,
-                                sweep_speeds=(0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0), sweep_episodes=2)
+                                sweep_speeds=SWEEP_SPEEDS, sweep_episodes=2)
     study_report = write_study_report(study, episodes=episodes)
     report = report_from_folders(evaluation, [run.path for run in runs.values()], out / "report")
     link = Path(os.path.relpath(study_report, report.parent)).as_posix()

@@ -20,19 +20,18 @@ from uav_marl.bench.suite import run_suite
 from uav_marl.bench.time_to_target import (
     GENTLE_SIGMOID,
     TIME_TO_TARGET_RUNS,
-    hover_reference,
     run_settings,
     run_time_to_target,
     time_to_target,
 )
-from uav_marl.bench.timing import cpu_model, interleaved_seconds, machine_description, median_ratio, seconds_per_call
+from uav_marl.bench.timing import interleaved_seconds, machine_description, median_ratio, seconds_per_call
 from uav_marl.bench.training import td3_update_rate, training_throughput
 from uav_marl.bench.writer import markers, write_benchmarks
 from uav_marl.tables import markdown_table
 
 __all__ = [
-    "GENTLE_SIGMOID", "TIME_TO_TARGET_RUNS", "PlainTD3", "core_memory", "core_step_cost", "cpu_model",
-    "hover_reference", "interleaved_seconds", "machine_description", "markdown_table", "markers", "median_ratio",
+    "GENTLE_SIGMOID", "TIME_TO_TARGET_RUNS", "PlainTD3", "core_memory", "core_step_cost",
+    "interleaved_seconds", "machine_description", "markdown_table", "markers", "median_ratio",
     "parallel_env_vs_mpe", "plain_td3_seconds", "run_settings", "run_suite", "run_time_to_target",
     "seconds_per_call", "td3_update_rate", "time_to_target", "training_throughput", "vec_envs",
     "write_benchmarks",

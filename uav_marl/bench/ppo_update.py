@@ -21,8 +21,9 @@ from typing import Any
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from uav_marl.bench.timing import cpu_model, machine_description, median_ratio
+from uav_marl.bench.timing import machine_description, median_ratio
 from uav_marl.bench.writer import write_benchmarks
+from uav_marl.provenance import cpu_model
 from uav_marl.tables import markdown_table
 from uav_marl.train.algorithms import build_model
 from uav_marl.train.config import make_train_config

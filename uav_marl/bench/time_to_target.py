@@ -16,9 +16,7 @@ import torch
 
 from uav_marl.bench.timing import machine_description
 from uav_marl.bench.writer import write_benchmarks
-from uav_marl.config import EVAL_SCENARIOS, EnvConfig
-from uav_marl.controllers import make_controller
-from uav_marl.evaluation import run_episodes
+from uav_marl.evaluation_targets import TARGET_FRACTION, first_reaching, hover_targets
 from uav_marl.tables import markdown_table
 from uav_marl.train.config import TrainConfig, make_train_config
 from uav_marl.train.rundir import RunDir
@@ -48,32 +46,17 @@ TIME_TO_TARGET_RUNS: dict[str, dict[str, Any]] = {
 """The settings measured for time-to-target: the quick preset and the best variants found."""
 
 
-def hover_reference(config: EnvConfig, episodes: int) -> dict[str, float]:
-    """hover_oracle's mean R_fair on eval-a and eval-b, on the trainer's evaluation episodes."""
-    oracle = make_controller("hover_oracle", config)
-    return {s: float(np.mean([r["r_fair"] for r in run_episodes(oracle, config, s, episodes)[0]]))
-            for s in EVAL_SCENARIOS}
-
-
-def first_reaching(points: np.ndarray, values: np.ndarray, targets: np.ndarray) -> float:
-    """The first of `points` (ascending) at which every column of `values` (points x tasks)
-    reaches its target, or inf if none does."""
-    reached = np.all(values >= targets[None, :], axis=1)
-    return float(points[np.argmax(reached)]) if reached.any() else float("inf")
-
-
 def _scenario_means(rows: Any) -> dict[str, float]:
     """Mean R_fair per scenario of one evaluation point's rows (dicts or a DataFrame)."""
     return pd.DataFrame(rows).groupby("scenario")["r_fair"].mean().to_dict()
 
 
-def time_to_target(config: TrainConfig, run_dir: str | os.PathLike, label: str, fraction: float = 0.95,
+def time_to_target(config: TrainConfig, run_dir: str | os.PathLike, label: str, fraction: float = TARGET_FRACTION,
                    limit_minutes: float = 20.0) -> dict[str, Any]:
     """Wall-clock and environment steps until the evaluation R_fair first reaches `fraction` of
     hover_oracle's on both eval-a and eval-b. Training stops there or at the time limit; a run
     directory that already finished is read, not trained again."""
-    reference = hover_reference(config.env, config.run.eval_episodes)
-    target = {s: fraction * value for s, value in reference.items()}
+    target = hover_targets(config.env, config.run.eval_episodes, fraction)
 
     def reached(means: dict[str, float]) -> bool:
         return all(means.get(s, -np.inf) >= t for s, t in target.items())
@@ -156,8 +139,8 @@ def run_time_to_target(out: str | os.PathLike = "BENCHMARKS.md", workdir: str | 
     body = "\n\n".join([
         f"Machine: {machine_description()}",
         f"{workers} runs at a time, one core and one torch thread each (a run with more threads alone, "
-        "after the others); evaluation every 40 episodes on eval-a "
-        "and eval-b (2 episodes each, the fixed evaluation seed); target: 95% of hover_oracle's R_fair on both. "
+        "after the others); evaluation every 40 episodes on eval-a and eval-b (2 episodes each, the fixed "
+        f"evaluation seed); target: {TARGET_FRACTION:.0%} of hover_oracle's R_fair on both. "
         f"Paper: TD3 reaches about 22 after about 1e4 episodes (2.56M steps).",
         markdown_table(rows),
     ])

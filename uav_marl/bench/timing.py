@@ -7,7 +7,6 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import gymnasium
@@ -15,6 +14,8 @@ import numpy as np
 import pettingzoo
 import stable_baselines3
 import torch
+
+from uav_marl.provenance import cpu_model
 
 
 def _calls_per_repeat(fn: Callable[[], Any], min_seconds: float) -> int:
@@ -54,17 +55,6 @@ def interleaved_seconds(fns: dict[str, Callable[[], Any]], repeats: int = 5,
 def median_ratio(numerator: list[float], denominator: list[float]) -> float:
     """Median of the per-repeat ratios of two interleaved sample lists."""
     return statistics.median(n / d for n, d in zip(numerator, denominator, strict=True))
-
-
-def cpu_model() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def machine_description() -> str:

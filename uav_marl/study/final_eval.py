@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_marl.config import EVAL_SCENARIOS, atomic_write_text
-from uav_marl.evaluation import EVAL_SEED, evaluate, wind_sweep, write_frame
+from uav_marl.evaluation import EVAL_SEED, SWEEP_SPEEDS, evaluate, wind_sweep, write_frame
 from uav_marl.train.config import TrainConfig
 from uav_marl.train.policy import TrainedPolicy
 from uav_marl.train.rundir import RunDir
@@ -23,8 +23,6 @@ from uav_marl.train.runner import load_run_model
 
 FINAL_EPISODES = 10
 """Episodes per scenario of the final evaluation (the report's --episodes default)."""
-SWEEP_SPEEDS = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
-"""Mean wind speeds (m/s) of the sweep."""
 SWEEP_EPISODES = 3
 """Episodes per (speed, scenario) of the sweep."""
 

@@ -23,18 +23,17 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from uav_marl.bench.time_to_target import first_reaching, hover_reference
-from uav_marl.bench.timing import cpu_model
 from uav_marl.config import EVAL_SCENARIOS, ConfigError, EnvConfig, atomic_write_text, config_to_dict
 from uav_marl.controllers import CONTROLLERS, make_controller
-from uav_marl.evaluation import EVAL_SEED, evaluate, wind_sweep, write_frame
+from uav_marl.evaluation import EVAL_SEED, SWEEP_SPEEDS, evaluate, wind_sweep, write_frame
+from uav_marl.evaluation_targets import TARGET_FRACTION, first_reaching, hover_reference
+from uav_marl.provenance import cpu_model
 from uav_marl.render import colour
 from uav_marl.report import save_figure
 from uav_marl.study import stats
 from uav_marl.study.final_eval import (
     FINAL_EPISODES,
     SWEEP_EPISODES,
-    SWEEP_SPEEDS,
     episodes_file,
     final_evaluation,
     info_file,
@@ -46,9 +45,6 @@ from uav_marl.train.config import make_train_config
 from uav_marl.train.rundir import RunDir
 from uav_marl.train.runner import code_revisions
 
-TARGET_FRACTION = 0.95
-"""Time-to-target: the first evaluation at which R_fair reaches this share of hover_oracle's on
-both eval-a and eval-b (the trainer's evaluation episodes, the fixed evaluation seed)."""
 PAPER = {"td3_r_fair": 22.0, "ppo_r_fair": 16.0, "band": 1.0}
 """The paper's evaluation R_fair (Fig. 2 d: TD3 about 22, PPO about 16) and the tolerance (+-)
 within which our interval must lie for "near" to hold."""

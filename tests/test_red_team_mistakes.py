@@ -4,12 +4,16 @@ on the CLI, a ConfigError or TypeError in Python), or correct behaviour."""
 
 from __future__ import annotations
 
+import io
 import json
+import pickle
 import shutil
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from uav_marl import ConfigError, cli, evaluation, make_config
@@ -20,6 +24,7 @@ from uav_marl.env import parallel_env
 from uav_marl.study.spec import spec_from_dict
 from uav_marl.tables import markdown_table
 from uav_marl.train.config import make_train_config
+from uav_marl.train.rundir import sha256
 from uav_marl.train.runner import train
 
 
@@ -48,6 +53,39 @@ def static_evaluation(tmp_path_factory) -> Path:
 
 def copy_run(smoke_run: Path, tmp_path: Path) -> Path:
     return Path(shutil.copytree(smoke_run, tmp_path / "run", symlinks=True))
+
+
+def error_line(argv: list[str], capsys) -> str:
+    """The one error line of a command that exits 2 (its progress and info lines aside)."""
+    code = main(argv)
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.startswith("uav-marl: error: ")]
+    assert code == 2 and len(errors) == 1 and "Traceback" not in err, err
+    return errors[0]
+
+
+class Planted:
+    """A pickle payload: whatever unpickles it creates the marker file."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return Path.touch, (self.marker,)
+
+
+def forged(kind: str, marker: Path) -> bytes:
+    """Random bytes, a pickle payload, or an .npz of object arrays (a pickle inside)."""
+    if kind == "random":
+        return np.random.default_rng(0).bytes(4096)
+    if kind == "pickle":
+        return pickle.dumps(Planted(marker))
+    buffer = io.BytesIO()
+    np.savez(buffer, pos=np.array([Planted(marker)], dtype=object), full=False)
+    return buffer.getvalue()
+
+
+FORGERIES = ["random", "pickle", "object-arrays"]
 
 
 def test_make_config_on_a_binary_file_is_a_config_error(tmp_path):
@@ -187,3 +225,67 @@ def test_an_unwritable_out_is_refused_before_any_work(out, expected, static_eval
     assert expected in one_line_exit_2(["report", "--evaluation", str(static_evaluation), "--out", out],
                                        capsys)
     assert (tmp_path / "a_file").read_text() == "notes\n" and not (tmp_path / "nowhere").exists()
+
+
+@pytest.mark.parametrize("kind", FORGERIES)
+def test_a_forged_trajectories_file_is_refused_and_never_unpickled(kind, static_evaluation, tmp_path, capsys):
+    folder = Path(shutil.copytree(static_evaluation, tmp_path / "evaluation"))
+    marker = tmp_path / "payload_ran"
+    path = folder / "trajectories.npz"
+    path.write_bytes(forged(kind, marker))
+    info = json.loads((folder / "evaluation.json").read_text())
+    info["files"]["trajectories.npz"] = sha256(path)  # as the red team did: its checksum recorded too
+    (folder / "evaluation.json").write_text(json.dumps(info))
+    line = error_line(["report", "--evaluation", str(folder), "--out", str(tmp_path / "report")], capsys)
+    assert f"{path}: not a trajectories file that uav-marl evaluate wrote" in line and "evaluate again" in line
+    assert "allow_pickle" not in line and not marker.exists()
+
+
+@pytest.mark.parametrize("kind", [*FORGERIES, "other-shapes"])
+def test_a_forged_replay_buffer_is_refused_and_never_unpickled(kind, smoke_run, tmp_path, capsys):
+    run = copy_run(smoke_run, tmp_path)
+    marker = tmp_path / "payload_ran"
+    path = run / "checkpoints" / "ckpt_000000004" / "replay_buffer.npz"
+    if kind == "other-shapes":
+        buffer = io.BytesIO()
+        np.savez(buffer, pos=3, full=False, observations=np.zeros((3, 7, 5)))
+        path.write_bytes(buffer.getvalue())
+    else:
+        path.write_bytes(forged(kind, marker))
+    manifest = json.loads((run / "manifest.json").read_text())
+    manifest["checkpoints"][-1]["files"]["replay_buffer.npz"] = sha256(path)  # the checksum forged too
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    line = error_line(["train", "--resume", str(run), "--run.episodes", "6"], capsys)
+    assert f"{path}: not a replay buffer this project wrote" in line, line
+    assert ("observations of shape (3, 7, 5)" in line) == (kind == "other-shapes")
+    assert "allow_pickle" not in line and not marker.exists()
+
+
+@pytest.mark.parametrize("weights", ["pickled-object", "random"])
+@pytest.mark.parametrize("model", ["final", "checkpoint"])
+def test_weights_torch_refuses_are_not_a_checkpoint_of_ours(weights, model, smoke_run, tmp_path, capsys):
+    run = copy_run(smoke_run, tmp_path)
+    marker = tmp_path / "payload_ran"
+    manifest = json.loads((run / "manifest.json").read_text())
+    path = run / "final_model.zip" if model == "final" else run / "checkpoints" / "ckpt_000000004" / "model.zip"
+    with zipfile.ZipFile(path) as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    if weights == "random":
+        entries["policy.pth"] = np.random.default_rng(1).bytes(2048)
+    else:
+        payload = io.BytesIO()
+        torch.save({"weights": Planted(marker)}, payload)
+        entries["policy.pth"] = payload.getvalue()
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in entries.items():
+            archive.writestr(name, data)
+    if model == "final":
+        manifest["final_model"]["sha256"] = sha256(path)
+        argv = ["evaluate", str(run), "--out", str(tmp_path / "evaluation"), "--episodes", "1", "--no-sweep"]
+    else:
+        manifest["checkpoints"][-1]["files"]["model.zip"] = sha256(path)
+        argv = ["train", "--resume", str(run), "--run.episodes", "6"]
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    line = error_line(argv, capsys)
+    assert f"{path}: not a checkpoint this project wrote" in line, line
+    assert "weights_only" not in line and not marker.exists()

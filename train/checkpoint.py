@@ -17,7 +17,8 @@ renamed into place. Nothing in it is a pickle:
 - ``model.zip``: SB3's own format. SB3 cloudpickles some entries (classes, spaces, schedules,
   the last observation); `load_model` hands SB3 a rebuilt value for every one of them
   (``custom_objects``), so SB3 never unpickles, and refuses a file with any other pickled
-  entry. The weights are read by ``torch.load(weights_only=True)`` (SB3's default).
+  entry. The weights are read by ``torch.load(weights_only=True)`` (SB3's default); weights it
+  refuses (pickled objects) are "not a checkpoint this project wrote", never loaded otherwise.
 """
 
 from __future__ import annotations
@@ -29,9 +30,12 @@ import inspect
 import io
 import json
 import os
+import pickle
 import random
 import shutil
 import sys
+import traceback
+import warnings
 import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -43,6 +47,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
+from uav_marl.evaluation import npz_problem
 from uav_marl.train.algorithms import build_model
 from uav_marl.train.config import TrainConfig, train_config_from_dict, train_config_to_dict
 from uav_marl.train.envs import capture_env_state, make_vec_env, restore_env_state
@@ -398,13 +403,27 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
     custom.update((key, value) for key, value in (restored or {}).items() if key in custom)
     kwargs: dict[str, Any] = {"env": venv, "force_reset": False} if venv is not None else {}
     try:
-        model = algorithm.model_class.load(path if data is None else io.BytesIO(data), device="cpu",
-                                           custom_objects=custom, **kwargs)
-    except (ValueError, KeyError, RuntimeError) as err:
+        with warnings.catch_warnings():  # torch's note on a file pickled with another protocol
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            model = algorithm.model_class.load(path if data is None else io.BytesIO(data), device="cpu",
+                                               custom_objects=custom, **kwargs)
+    except (pickle.UnpicklingError, ValueError, KeyError, IndexError, RuntimeError, EOFError) as err:
+        if isinstance(err, pickle.UnpicklingError) or "weights_only" in str(err) or _raised_in_torch_load(err):
+            # torch.load(weights_only=True) refused it; torch's own message advises weights_only=False: never
+            raise CheckpointError(f"{path}: not a checkpoint this project wrote (its weights are not plain tensors, "
+                                  "and nothing else in it is loaded)") from None
+        detail = (str(err).splitlines() or [""])[0]
         raise CheckpointError(f"{path}: cannot be loaded as a {config.run.algo} model of this run "
-                              f"({str(err).splitlines()[0]})") from err
+                              f"({type(err).__name__}: {detail})") from err
     algorithm.loaded(model)
     return model
+
+
+def _raised_in_torch_load(err: BaseException) -> bool:
+    """Whether `err` was raised while torch.load read a weights file (random bytes there fail
+    in its unpickler with IndexError or KeyError as well as UnpicklingError)."""
+    return any(Path(frame.filename).name in ("serialization.py", "_weights_only_unpickler.py")
+               and "torch" in Path(frame.filename).parts for frame in traceback.extract_tb(err.__traceback__))
 
 
 def load_run(run_dir: str | os.PathLike) -> tuple[BaseAlgorithm, TrainConfig, dict[str, str]]:
@@ -443,13 +462,36 @@ def _save_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
 
 
 def _load_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
+    """Fill the model's replay buffer from `path`; a file `_save_replay_buffer` did not write
+    (random bytes, a pickle, object arrays, other arrays or shapes) is a CheckpointError, and
+    nothing in it is unpickled."""
     buffer = model.replay_buffer
-    with np.load(path, allow_pickle=False) as data:
-        for name in BUFFER_FIELDS:
-            if name in data:
-                values = data[name]
-                getattr(buffer, name)[:len(values)] = values
-        buffer.pos, buffer.full = int(data["pos"]), bool(data["full"])
+    not_ours = f"{path}: not a replay buffer this project wrote"
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise CheckpointError(f"{not_ours} (a single array, not an .npz)")
+        with data:
+            unknown = sorted(set(data.files) - {"pos", "full", *BUFFER_FIELDS})
+            if unknown or not {"pos", "full"} <= set(data.files):
+                raise CheckpointError(f"{not_ours} (its arrays are {', '.join(sorted(data.files))})")
+            for name in BUFFER_FIELDS:
+                if name in data:
+                    values = data[name]
+                    target = getattr(buffer, name, None)
+                    if target is None or values.shape[1:] != target.shape[1:] or len(values) > len(target):
+                        held = "none" if target is None else f"shape {target.shape}"
+                        raise CheckpointError(f"{not_ours} ({name} of shape {values.shape}; the run's buffer holds "
+                                              f"{held})")
+                    target[:len(values)] = values
+            pos = int(data["pos"])
+            if not 0 <= pos <= buffer.buffer_size:
+                raise CheckpointError(f"{not_ours} (position {pos} outside its {buffer.buffer_size} places)")
+            buffer.pos, buffer.full = pos, bool(data["full"])
+    except CheckpointError:
+        raise
+    except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile) as err:
+        raise CheckpointError(f"{not_ours} ({npz_problem(err)})") from None
 
 
 def _random_state(model: BaseAlgorithm) -> dict[str, Any]:

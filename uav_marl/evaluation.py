@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -495,13 +496,38 @@ def save_trajectories(path: str | os.PathLike, trajectories: Mapping[str, Mappin
 
 
 def load_trajectories(path: str | os.PathLike) -> dict[str, dict[str, Trajectory]]:
-    """Inverse of `save_trajectories`."""
+    """Inverse of `save_trajectories`. Nothing is unpickled: a file it did not write (random
+    bytes, a pickle, object arrays, other entries) is a one-line ConfigError."""
+    not_ours = f"{path}: not a trajectories file that uav-marl evaluate wrote"
+    fields = {field.name for field in dataclasses.fields(Trajectory)}
     grouped: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-    with np.load(path, allow_pickle=False) as data:
-        for key in data.files:
-            scenario, policy, field = key.split("/")
-            grouped.setdefault(scenario, {}).setdefault(policy, {})[field] = data[key]
-    return {s: {p: Trajectory(**fields) for p, fields in by_policy.items()} for s, by_policy in grouped.items()}
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ConfigError(f"{not_ours} (a single array, not an .npz); evaluate again")
+        with data:
+            for key in data.files:
+                parts = key.split("/")
+                if len(parts) != 3 or parts[2] not in fields:
+                    raise ConfigError(f"{not_ours} (an entry {key!r}); evaluate again")
+                grouped.setdefault(parts[0], {}).setdefault(parts[1], {})[parts[2]] = data[key]
+        return {s: {p: Trajectory(**arrays) for p, arrays in by_policy.items()} for s, by_policy in grouped.items()}
+    except ConfigError:
+        raise
+    except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile) as err:
+        raise ConfigError(f"{not_ours} ({npz_problem(err)}); evaluate again") from None
+
+
+def npz_problem(err: BaseException) -> str:
+    """What a failed ``np.load(..., allow_pickle=False)`` of an .npz says about the file, in words
+    that never suggest allowing pickles (numpy's own do)."""
+    if isinstance(err, TypeError):
+        return "some of its arrays are missing"
+    if "Object arrays" in str(err):
+        return "it holds object arrays; pickled data is never loaded"
+    if "pickle" in str(err):  # numpy takes whatever is neither .npz nor .npy for a pickle
+        return "not an .npz of plain arrays; pickled data is never loaded"
+    return f"damaged: {' '.join(str(err).split()) or type(err).__name__}"
 
 
 def run_evaluation(policies: Mapping[str, Policy], config: EnvConfig, algorithms: Mapping[str, str],
@@ -567,6 +593,7 @@ __all__ = [
     "evaluate",
     "load_trajectories",
     "markdown_summary",
+    "npz_problem",
     "run_episodes",
     "run_evaluation",
     "save_evaluation",

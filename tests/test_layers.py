@@ -17,8 +17,10 @@ ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = [*sorted((ROOT / "uav_marl" / "config").glob("*.py")), *sorted((ROOT / "uav_marl" / "core").glob("*.py")),
            *sorted((ROOT / "wrappers").glob("*.py")),
            *(ROOT / "uav_marl" / name for name in ("__init__.py", "env.py", "controllers.py", "evaluation.py",
-                                                   "evaluation_targets.py", "policy.py", "render.py", "tables.py"))]
-"""The library layer (ARCHITECTURE.md): config, core, the faces, controllers, evaluation, policy."""
+                                                   "evaluation_targets.py", "policy.py", "render.py", "tables.py",
+                                                   "torchrl.py", "benchmarl.py"))]
+"""The library layer (ARCHITECTURE.md): config, core, the faces (the optional TorchRL env and BenchMARL task
+too), controllers, evaluation, policy."""
 APPLICATION = ("uav_marl.train", "uav_marl.cli", "uav_marl.report", "uav_marl.bench", "uav_marl.demo",
                "uav_marl.animate", "uav_marl.analysis", "uav_marl.study", "uav_marl.provenance")
 TOP_LEVEL_IMPORTS_ONLY = [*sorted((ROOT / "uav_marl" / "bench").glob("*.py")),

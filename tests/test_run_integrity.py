@@ -438,10 +438,19 @@ def test_wind_resilience_is_plotted_relative_to_hover_oracle():
         own = sweep[(sweep["policy"] == row["policy"])].set_index(keys)["r_fair"]
         key = (row["wind_speed"], row["scenario"], row["episode"])
         assert row["r_fair_vs_reference"] == own[key] - reference[key]
-    axes = sweep_figure(sweep).axes[0]
-    assert axes.get_title() == "Wind resilience relative to hover_oracle"
-    assert [line.get_label() for line in axes.get_lines()] == ["static", "aoa_follow", "hover_oracle (reference)"]
-    assert sweep_figure(sweep[sweep["policy"] != "hover_oracle"]).axes[0].get_title() == "Wind resilience"
+    # static sits ~40 below the rest: it gets an axis of its own, so aoa_follow is not flattened onto zero
+    shared, alone = sweep_figure(sweep).axes
+    assert shared.get_title() == "Wind resilience relative to hover_oracle"
+    assert [line.get_label() for line in shared.get_lines()] == ["aoa_follow", "hover_oracle (reference)"]
+    assert [line.get_label() for line in alone.get_lines()] == ["static", "hover_oracle (reference)"]
+    by_policy = relative.groupby("policy")["r_fair_vs_reference"]
+    low, high = shared.get_ylim()
+    assert by_policy.max()["static"] < low <= by_policy.min()["aoa_follow"] <= by_policy.max()["aoa_follow"] <= high
+    assert high - low < abs(by_policy.mean()["static"]) / 10
+    assert alone.get_ylim()[0] <= by_policy.min()["static"]
+    assert len(sweep_figure(sweep[sweep["policy"] != "static"]).axes) == 1
+    absolute = sweep_figure(sweep[sweep["policy"] != "hover_oracle"]).axes
+    assert absolute[0].get_title() == "Wind resilience" and len(absolute) == 2
 
 
 def test_the_lock_refuses_at_once_and_records_its_holder(tmp_path):

@@ -47,6 +47,9 @@ FIGURE_SIZE = (8.0, 6.0)
 DPI = 100
 RESILIENCE_REFERENCE = "hover_oracle"
 """The policy the wind-resilience figure measures the others against."""
+RESILIENCE_APART = ("static",)
+"""Policies the wind-resilience figure draws in a panel of their own: static never moves and sits
+about 50 below the rest, which on a shared axis flattens every other policy onto the zero line."""
 REPORT_INFO = "report.json"
 """Marks a folder as a report of `build_report` and lists the files it wrote."""
 REPORT_WRITER = "uav-marl report"
@@ -211,29 +214,36 @@ def relative_sweep(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
     return joined[["policy", *keys, f"{metric}_vs_reference"]].reset_index(drop=True)
 
 
-def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE) -> Figure:
+def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
+                 apart: Sequence[str] = RESILIENCE_APART) -> Figure:
     """Wind resilience: each policy's R_fair minus `reference`'s on the same episodes, against
     the mean wind speed (mean and range over episodes), so that differences between policies
-    stay visible next to one that collapses. Without the reference: absolute R_fair."""
-    figure = Figure(figsize=FIGURE_SIZE)
-    ax = figure.subplots()
+    stay visible next to one that collapses. Without the reference: absolute R_fair.
+
+    The learned policies and oracles share the first panel; the policies in `apart` (static),
+    far below the rest, get a second panel with an axis of their own (none when absent)."""
     relative = reference in set(sweep["policy"])
     frame = relative_sweep(sweep, reference) if relative else sweep
     value = "r_fair_vs_reference" if relative else "r_fair"
-    for i, (name, group) in enumerate(frame.groupby("policy", sort=False)):
-        stats = group.groupby("wind_speed")[value]
-        _band(ax, np.asarray(stats.mean().index, float), stats.mean().to_numpy(), stats.min().to_numpy(),
-              stats.max().to_numpy(), label=name, c=colour(i))
-    if relative:
-        ax.axhline(0.0, color="black", lw=1.0, ls="--", label=f"{reference} (reference)")
-        ax.set_ylabel(f"R_fair minus {reference}'s, same episodes (eval-a, eval-b)")
-        ax.set_title(f"Wind resilience relative to {reference}")
-    else:
-        ax.set_ylabel("R_fair (eval-a, eval-b)")
-        ax.set_title("Wind resilience")
-    ax.set_xlabel("mean wind speed |v0| (m/s), all components on")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    names = list(dict.fromkeys(frame["policy"]))
+    panels = [group for group in ([n for n in names if n not in apart], [n for n in names if n in apart]) if group]
+    figure = Figure(figsize=(FIGURE_SIZE[0] * (1 + 0.5 * (len(panels) - 1)), FIGURE_SIZE[1]))
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    for ax, group in zip(axes, panels, strict=True):
+        for name in group:
+            stats = frame[frame["policy"] == name].groupby("wind_speed")[value]
+            _band(ax, np.asarray(stats.mean().index, float), stats.mean().to_numpy(), stats.min().to_numpy(),
+                  stats.max().to_numpy(), label=name, c=colour(names.index(name)))
+        if relative:
+            ax.axhline(0.0, color="black", lw=1.0, ls="--", label=f"{reference} (reference)")
+        ax.set_xlabel("mean wind speed |v0| (m/s), the paper's wind components", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel(f"R_fair minus {reference}'s, same episodes (eval-a, eval-b)" if relative
+                       else "R_fair (eval-a, eval-b)")
+    axes[0].set_title(f"Wind resilience relative to {reference}" if relative else "Wind resilience")
+    if len(panels) > 1:
+        axes[1].set_title(f"{', '.join(panels[1])}: on an axis of its own (far below the rest)", fontsize=9)
     figure.tight_layout()
     return figure
 
@@ -290,9 +300,11 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
     atomic_write_text(out / "comparison.md", table + "\n")
     sections = ["# uav-marl reproduction report", "", *notes, "",
                 "## Evaluation (eval-a and eval-b, mean [95% bootstrap interval])", "", table, ""]
+    apart = [name for name in RESILIENCE_APART if sweep is not None and name in set(sweep["policy"])]
     captions = {"fig1_wind_profiles.png": "Fig. 1: wind input profiles",
                 "fig2_training.png": "Fig. 2: TD3 vs PPO during training and evaluation",
-                "wind_resilience.png": f"R_fair against the mean wind speed, relative to {RESILIENCE_REFERENCE}"}
+                "wind_resilience.png": f"R_fair against the mean wind speed, relative to {RESILIENCE_REFERENCE}"
+                + (f" ({', '.join(apart)}, far below the rest, in a panel of its own)" if apart else "")}
     for name in figures:
         caption = captions.get(name, name.removesuffix(".png").replace("_", " "))
         sections += [f"## {caption}", "", f"![{name}]({name})", ""]

@@ -72,8 +72,8 @@ def run_torchrl_env(out: str | os.PathLike = "BENCHMARKS.md", num_worlds: int = 
         f"Machine: {machine_description()}; torchrl {torchrl.__version__}, tensordict {tensordict.__version__}",
         f"The paper's config (i.i.d. fading), zero actions through TorchRL's `step_and_maybe_reset` (resets "
         f"included); env steps/s counts world transitions; medians of {repeats} interleaved repeats of at least "
-        f"{min_seconds:g} s each (the ratios: medians of the per-repeat ratios). Target (issue 24): 20x the "
-        f"wrapper at B = {num_worlds}.",
+        f"{min_seconds:g} s each (the ratios: medians of the per-repeat ratios); load average "
+        f"{os.getloadavg()[0]:.1f} after the run. Target (issue 24): 20x the wrapper at B = {num_worlds}.",
         markdown_table(rows),
     ])
     write_benchmarks(out, body, block="torchrl-env")

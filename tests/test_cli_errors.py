@@ -12,7 +12,7 @@ import pathlib
 import pytest
 
 from uav_marl import ConfigError, make_config
-from uav_marl.cli import main
+from uav_marl.cli import COMMANDS, main
 from uav_marl.controllers import make_controller
 from uav_marl.evaluation import evaluate, run_episodes, run_evaluation, wind_sweep
 from uav_marl.report import report_from_folders
@@ -141,6 +141,8 @@ CLI_CASES = [
     ("demo-preset-empty", "demo --out {root}/demo --preset {root}/empty.yaml", "is empty"),
     ("bench-negative-limit", "bench --limit-minutes -1", "--limit-minutes: got -1"),
     ("bench-out-is-a-directory", "bench --out {root}/stuff", "is a directory"),
+    # study (its other mistakes: tests/test_red_team_mistakes.py, tests/test_study.py)
+    ("study-report-not-a-study", "study report {root}/stuff", "not a study directory"),
 ]
 
 
@@ -217,5 +219,7 @@ def test_python_api_mistakes_are_one_line_config_errors(world, case):
     assert "\n" not in message and expected in message, message
 
 
-def test_enough_mistakes_are_covered():
-    assert len(CLI_CASES) + len(API_CASES) >= 40
+def test_every_command_has_its_mistakes_here():
+    """A command added to `uav-marl` without a case above fails here, and no case names a command
+    that does not exist."""
+    assert {template.split()[0] for _, template, *_ in CLI_CASES} == set(COMMANDS)

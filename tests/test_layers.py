@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from uav_marl.bench import core_step_cost
+from uav_marl.bench import core_step_cost, simulator
 from uav_marl.config import atomic_path, atomic_write_text
+from uav_marl.core import World
 from uav_marl.tables import markdown_table
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -68,11 +69,33 @@ def test_bench_uses_public_hooks_and_the_run_directory_object():
             assert not [s for s in strings if name in s], (path.name, name)
 
 
-def test_core_step_cost_times_every_stage_through_the_hook():
-    row = core_step_cost(1, repeats=1)
-    assert row["B"] == 1 and row["step (us)"] > 0
-    for stage in ("mobility", "channel", "fading", "metrics", "aoa", "observation"):
-        assert row[f"{stage} (us)"] > 0
+def test_core_step_cost_times_every_stage_through_the_hook(monkeypatch):
+    """The row holds the step's time, then one time per stage of `World.stage_calls` in its order,
+    each measured on that stage's own callable; agent-steps/s follows from the step's time. (The
+    clock is a fake: the plumbing is checked, not the machine's speed.)"""
+    timed = []
+
+    def fake_seconds_per_call(fn, repeats=5, min_seconds=0.2):
+        fn()  # every callable runs once: a stage that fails fails here
+        timed.append(fn)
+        return len(timed) * 1e-6  # the step 1 us, the stages 2, 3, ... us
+
+    handed_out = {}
+    stage_calls = World.stage_calls
+
+    def recorded_stage_calls(self, actions):
+        handed_out.update(stage_calls(self, actions))
+        return dict(handed_out)
+
+    monkeypatch.setattr(simulator, "seconds_per_call", fake_seconds_per_call)
+    monkeypatch.setattr(World, "stage_calls", recorded_stage_calls)
+    row = core_step_cost(2, repeats=1)
+    stages = list(handed_out)
+    assert stages == ["mobility", "channel", "fading", "metrics", "aoa", "observation"]
+    assert list(row) == ["B", "fading sampler", "step (us)", "agent-steps/s", *(f"{s} (us)" for s in stages)]
+    assert timed[1:] == list(handed_out.values())
+    assert [row["step (us)"], *(row[f"{s} (us)"] for s in stages)] == pytest.approx(range(1, 2 + len(stages)))
+    assert row["B"] == 2 and row["agent-steps/s"] == pytest.approx(2 * 3 / 1e-6)
 
 
 def test_atomic_writes_keep_the_old_file_on_failure_and_honour_the_umask(tmp_path):

@@ -241,7 +241,9 @@ def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,
                speeds: Sequence[float] = SWEEP_SPEEDS,
                scenarios: Sequence[str] = ("eval-a", "eval-b"), episodes: int = 3,
                seed: int = EVAL_SEED) -> pd.DataFrame:
-    """R_fair (and the other metrics) against the mean wind speed, all wind components on."""
+    """R_fair (and the other metrics) against the mean wind speed (``wind.constant_speed``) under
+    the 'paper' wind preset: its components on (``WIND_PRESETS["paper"]``: constant, shear, gust and
+    turbulence), any other registered component off."""
     check_labels(list(policies))
     speeds = check_distinct("sweep speeds", [float(s) for s in speeds])
     scenarios = check_distinct("scenarios", scenarios, SCENARIOS)

@@ -8,10 +8,17 @@ Split by concern:
 - `plain_td3`: `PlainTD3`, the plain-torch TD3 update loop our TD3 is timed against;
 - `training`: TD3 update rate and training throughput;
 - `time_to_target`: minutes and steps until a run reaches 95% of hover_oracle's R_fair;
+- `td3_update`: TD3 gradient updates/s of plain SB3 against our fp32 and bf16 update paths;
+- `ppo_update`: PPO training transitions/s of SB3's PPO against our flat fp32 and bf16 paths;
+- `td3_loop`: where a TD3 trial's wall-clock goes, by part of its loop, against its update alone;
+- `study_overhead`: the study engine's overhead per trial against ``uav-marl train``;
+- `torchrl_env`: TorchRL env steps/s of the native batched env against TorchRL's PettingZooWrapper;
 - `writer`: the BENCHMARKS.md blocks (`markers`, `write_benchmarks`); `suite`: `run_suite`.
 
-Tables come from `uav_marl.tables.markdown_table`. ``uav-marl bench`` runs `run_suite` (or
-`run_time_to_target`); benchmarks/run_benchmarks.py is the same.
+Tables come from `uav_marl.tables.markdown_table`. ``uav-marl bench`` runs `run_suite` (or, by
+option, `run_time_to_target`, `run_td3_update`, `run_ppo_update`, `run_td3_loop`,
+`run_study_overhead`, `run_torchrl_env`, each imported from its module when it runs);
+benchmarks/run_benchmarks.py is the same.
 """
 
 from uav_marl.bench.plain_td3 import PlainTD3, plain_td3_seconds

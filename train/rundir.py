@@ -117,7 +117,7 @@ class CheckpointDir:
     ::
 
         model.zip          the SB3 model (weights, optimizers, counters); loaded without unpickling
-        replay_buffer.npz  the replay buffer (TD3)
+        replay_buffer.npz  the replay buffer (off-policy algorithms: `Algorithm.off_policy`)
         state.json         trainer state, config, random states, simulators (plain JSON ...)
         state.npz          ... whose arrays live here (loaded with allow_pickle=False)
         train.csv          a copy of metrics/train.csv as it was at this checkpoint

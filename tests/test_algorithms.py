@@ -81,6 +81,7 @@ class Crash(Exception):
     """Stands for a process dying right after a checkpoint."""
 
 
+@pytest.mark.slow
 def test_a_toy_algorithm_added_through_the_registry_trains_resumes_evaluates_and_reports(tmp_path, monkeypatch,
                                                                                          capsys):
     train = ["train", "--preset", "smoke", "--run.algo", "toy_a2c", "--toy.n-steps", "8", "--run.episodes", "8",
@@ -157,6 +158,7 @@ def sac():
         del sys.modules[module.__name__]
 
 
+@pytest.mark.slow
 def test_the_sac_recipe_trains_resumes_and_checks_its_warmup(sac, tmp_path, capsys):
     smoke = ["train", "--preset", "smoke", "--algo", "sac", "--run.episodes", "8", "--run.checkpoint-every-episodes",
              "4"]

@@ -36,7 +36,7 @@ resets continue the worlds' generators, as a ParallelEnv reset without a seed do
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, get_args
 
 import numpy as np
 import torch
@@ -55,7 +55,8 @@ GROUP = "uav"
 INFO_KEYS = ("r_fair", "sum_throughput_mbps", "fair_share")
 """The ``(GROUP, "info")`` entries, each (B, D) float32."""
 Seeding = Literal["batch", "per_world"]
-SEEDINGS = ("batch", "per_world")
+SEEDINGS: tuple[str, ...] = get_args(Seeding)
+"""The seedings (see the module docstring)."""
 
 
 class Snapshot(NamedTuple):

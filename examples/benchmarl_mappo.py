@@ -25,7 +25,7 @@ from benchmarl.experiment.callback import Callback
 from benchmarl.models.mlp import MlpConfig
 from tensordict import TensorDictBase
 
-from uav_marl.benchmarl import ALGORITHMS, algorithm_config, uav_task
+from uav_marl.benchmarl import BENCHMARL_ALGORITHMS, algorithm_config, uav_task
 from uav_marl.torchrl import GROUP
 
 
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frames", type=int, default=4096, help="frames to collect (world steps), rounded up")
     parser.add_argument("--worlds", type=int, default=4, help="worlds stepped together (BenchMARL's n_envs)")
     parser.add_argument("--episode-steps", type=int, default=256, help="episode.max_steps")
-    parser.add_argument("--algo", default="mappo", choices=list(ALGORITHMS), help="a BenchMARL algorithm")
+    parser.add_argument("--algo", default="mappo", choices=list(BENCHMARL_ALGORITHMS), help="a BenchMARL algorithm")
     parser.add_argument("--wind", default="paper", help="a wind preset: none, constant, shear, gust, turbulence, paper")
     parser.add_argument("--channel", default="uma", help="channel.model: uma or uma_av")
     parser.add_argument("--gps-denied", action="store_true", help="dead-reckoned positions in the observation")

@@ -15,7 +15,7 @@ pytest.importorskip("benchmarl", reason="needs the marl extra (see the Makefile'
 
 import torch
 
-from uav_marl.benchmarl import ALGORITHMS, UAVTask, algorithm_config, uav_task
+from uav_marl.benchmarl import BENCHMARL_ALGORITHMS, UAVTask, algorithm_config, uav_task
 from uav_marl.config import ConfigError, make_config
 from uav_marl.torchrl import GROUP, UAVTorchRLEnv
 
@@ -64,7 +64,8 @@ def test_bad_parameters_and_algorithms_are_named():
         uav_task(seeding="shared")
     with pytest.raises(ConfigError, match=r"algo: got 'mapo'; allowed: .*did you mean 'mappo'"):
         algorithm_config("mapo")
-    assert {"mappo", "ippo", "maddpg", "iddpg", "masac", "isac"} <= set(ALGORITHMS) and "qmix" not in ALGORITHMS
+    assert {"mappo", "ippo", "maddpg", "iddpg", "masac", "isac"} <= set(BENCHMARL_ALGORITHMS)
+    assert "qmix" not in BENCHMARL_ALGORITHMS  # discrete actions only
     with pytest.raises(ConfigError, match="continuous actions only"):
         uav_task().get_env_fun(num_envs=1, continuous_actions=False, seed=0, device="cpu")
 

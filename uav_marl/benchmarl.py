@@ -11,8 +11,8 @@ share) is logged by BenchMARL as ``collection/uav/info/*``.
 The task parameters (`UAVTaskConfig`, BenchMARL's task config) are the project's config in a few
 names: the wind preset, the channel model, GPS denial (dead-reckoned positions in the
 observation), the episode length, the env's seeding, and any further `make_config` overrides.
-`ALGORITHMS` holds BenchMARL's algorithms for continuous actions by name (``mappo``, ``ippo``,
-``maddpg``, ``iddpg``, ``masac``, ``isac``).
+`BENCHMARL_ALGORITHMS` holds BenchMARL's algorithms for continuous actions by name (``mappo``,
+``ippo``, ``maddpg``, ``iddpg``, ``masac``, ``isac``).
 """
 
 from __future__ import annotations
@@ -31,11 +31,11 @@ from torchrl.envs import EnvBase
 from uav_marl.config import ConfigError, EnvConfig, Registry, did_you_mean, make_config
 from uav_marl.torchrl import GROUP, SEEDINGS, UAVTorchRLEnv
 
-ALGORITHMS: Registry[type[AlgorithmConfig]] = Registry("algo")
+BENCHMARL_ALGORITHMS: Registry[type[AlgorithmConfig]] = Registry("algo")
 """BenchMARL's algorithm configs that support continuous actions, by BenchMARL's names."""
 for _name, _config in algorithm_config_registry.items():
     if _config.supports_continuous_actions():
-        ALGORITHMS.register(_name, _config)
+        BENCHMARL_ALGORITHMS.register(_name, _config)
 del _name, _config
 
 
@@ -43,9 +43,9 @@ def algorithm_config(name: str) -> AlgorithmConfig:
     """BenchMARL's default config (its YAML) of algorithm `name`.
 
     Raises:
-        ConfigError: for a name not in `ALGORITHMS`, listing the allowed ones.
+        ConfigError: for a name not in `BENCHMARL_ALGORITHMS`, listing the allowed ones.
     """
-    return ALGORITHMS[name].get_from_yaml()
+    return BENCHMARL_ALGORITHMS[name].get_from_yaml()
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ class UAVTask(TaskClass):
                     device: Any) -> Callable[[], EnvBase]:
         if not continuous_actions:
             raise ConfigError("actions: the UAV-BS task has continuous actions only (pick an algorithm of "
-                              f"{', '.join(ALGORITHMS)})")
+                              f"{', '.join(BENCHMARL_ALGORITHMS)})")
         return functools.partial(UAVTorchRLEnv, self.env_config, num_worlds=num_envs, seeding=self.parameters.seeding,
                                  seed=seed, device=device)
 

@@ -227,8 +227,8 @@ def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
     value = "r_fair_vs_reference" if relative else "r_fair"
     names = list(dict.fromkeys(frame["policy"]))
     panels = [group for group in ([n for n in names if n not in apart], [n for n in names if n in apart]) if group]
-    figure = Figure(figsize=(FIGURE_SIZE[0] * (1 + 0.5 * (len(panels) - 1)), FIGURE_SIZE[1]))
-    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    figure = Figure(figsize=FIGURE_SIZE)
+    axes = figure.subplots(1, len(panels), squeeze=False, width_ratios=[2, 1][:len(panels)])[0]
     for ax, group in zip(axes, panels, strict=True):
         for name in group:
             stats = frame[frame["policy"] == name].groupby("wind_speed")[value]
@@ -236,14 +236,16 @@ def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
                   stats.max().to_numpy(), label=name, c=colour(names.index(name)))
         if relative:
             ax.axhline(0.0, color="black", lw=1.0, ls="--", label=f"{reference} (reference)")
-        ax.set_xlabel("mean wind speed |v0| (m/s), the paper's wind components", fontsize=8)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8 if ax is axes[0] else 7)
+    axes[0].set_xlabel("mean wind speed |v0| (m/s), the paper's wind components", fontsize=8)
+    for ax in axes[1:]:
+        ax.set_xlabel("mean wind speed |v0| (m/s)", fontsize=8)
     axes[0].set_ylabel(f"R_fair minus {reference}'s, same episodes (eval-a, eval-b)" if relative
                        else "R_fair (eval-a, eval-b)")
     axes[0].set_title(f"Wind resilience relative to {reference}" if relative else "Wind resilience")
     if len(panels) > 1:
-        axes[1].set_title(f"{', '.join(panels[1])}: on an axis of its own (far below the rest)", fontsize=9)
+        axes[1].set_title(f"{', '.join(panels[1])}: its own axis\n(far below the rest)", fontsize=9)
     figure.tight_layout()
     return figure
 

@@ -25,8 +25,9 @@ import yaml
 from uav_marl.config import ConfigError
 from uav_marl.evaluation_targets import first_reaching
 from uav_marl.study import stats
-from uav_marl.study.report import code_note, code_summary
+from uav_marl.study.collect import code_note, code_summary
 from uav_marl.study.spec import STUDY_PRESETS, load_spec, spec_from_dict
+from uav_marl.study.studydir import StudyDir
 from uav_marl.train.config import train_config_to_dict
 from uav_marl.train.rundir import RunDir
 from uav_marl.train.runner import Trainer
@@ -191,7 +192,7 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     run_cli("study", "run", str(spec_file), "--out", str(study), "--max-concurrent", "2")
     spec = load_spec(spec_file)
     for trial in spec.trials():
-        run = RunDir(trial.run_dir(study))
+        run = RunDir(StudyDir(study).trial_dir(trial))
         assert run.path == study / "trials" / trial.arm / f"seed_{trial.seed}"
         manifest = run.manifest()
         assert manifest["finished"] and manifest["created"]
@@ -201,7 +202,7 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     trial = spec.trials()[0]
     plain = RunDir(Trainer(trial.config, tmp_path / "plain").train())
     for kind in ("train", "eval"):
-        pd.testing.assert_frame_equal(metrics_without_wall_clock(RunDir(trial.run_dir(study)), kind),
+        pd.testing.assert_frame_equal(metrics_without_wall_clock(RunDir(StudyDir(study).trial_dir(trial)), kind),
                                       metrics_without_wall_clock(plain, kind))
     run_cli("study", "report", str(study), "--episodes", "2")
     report = study / "report"
@@ -215,8 +216,13 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     text = (report / "report.md").read_text()
     assert "probability of improvement" in text.lower() and "paper's claims" in text
     assert "Code: every trial ran " in text
+    # The study's concurrency and machine come from engine.json, which each driver extends.
+    drivers = json.loads((study / "engine.json").read_text())["drivers"]
+    assert [d["max_concurrent"] for d in drivers.values()] == [2] and "2 trials at a time" in text
+    assert f"Trials ran on {next(iter(drivers.values()))['machine']}" in text
+    assert {"r_fair_on_station", "on_station_episodes"} <= set(scores.columns) and "IQM on station" in text
     # The cached final evaluation is reused for the same K.
-    info = json.loads((RunDir(trial.run_dir(study)).final_eval_dir / "info.json").read_text())
+    info = json.loads((RunDir(StudyDir(study).trial_dir(trial)).final_eval_dir / "info.json").read_text())
     assert info["episodes"] == 2
     # A second study reuses the first one's trials with the same config and trains only the new arm.
     grown = write_spec(tmp_path / "grown.yaml", tiny_spec(
@@ -311,7 +317,7 @@ def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
                                "--storage", str(storage)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     trials = load_spec(spec_file).trials()
-    runs = [RunDir(t.run_dir(study)) for t in trials]
+    runs = [RunDir(StudyDir(study).trial_dir(t)) for t in trials]
     try:
         deadline = time.monotonic() + 400
         # Kill once one trial has finished and the next has written a checkpoint of its own.
@@ -333,14 +339,14 @@ def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(study, copy)
     removed = next(t for t, r in zip(trials, runs, strict=True) if r in done)
-    shutil.rmtree(removed.run_dir(copy))
+    shutil.rmtree(StudyDir(copy).trial_dir(removed))
     plant_payloads(copy, storage, marker)
     plant_payloads(study, storage, marker)
     original = files_state(study)
     resumed_copy = run_cli("study", "resume", str(copy), "--max-concurrent", "2")
     assert f"{removed.key}: no run directory" in resumed_copy.stderr
     assert files_state(study) == original and files_state(other) == other_files  # the copy touched only itself
-    assert all(RunDir(t.run_dir(copy)).finished() for t in trials)
+    assert all(RunDir(StudyDir(copy).trial_dir(t)).finished() for t in trials)
     run_cli("study", "resume", str(study))
     assert not marker.exists(), "a planted tuner.pkl was loaded"
     # Whatever the killed driver's private Ray left running, the next driver stopped it.
@@ -361,7 +367,7 @@ def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
     trial = trials[runs.index(interrupted)]
     plain = RunDir(Trainer(trial.config, tmp_path / "plain").train())
     for kind in ("train", "eval"):
-        for run in (interrupted, RunDir(trial.run_dir(copy))):
+        for run in (interrupted, RunDir(StudyDir(copy).trial_dir(trial))):
             pd.testing.assert_frame_equal(metrics_without_wall_clock(run, kind),
                                           metrics_without_wall_clock(plain, kind))
 
@@ -385,7 +391,7 @@ def test_study_joins_a_separate_ray_head_with_address(tmp_path):
         clustered = tmp_path / "clustered"
         run_cli("study", "run", str(spec_file), "--out", str(clustered), "--address", f"127.0.0.1:{port}",
                 "--storage", str(storage))
-        assert all(RunDir(t.run_dir(clustered)).finished() for t in load_spec(spec_file).trials())
+        assert all(RunDir(StudyDir(clustered).trial_dir(t)).finished() for t in load_spec(spec_file).trials())
         engine = json.loads((clustered / "engine.json").read_text())
         assert engine["address"] == f"127.0.0.1:{port}" and engine["storage"] == str(storage)
         assert (storage / engine["experiments"][0]).is_dir()  # Tune's experiment went to the given storage
@@ -511,30 +517,6 @@ def test_training_digest_ignores_only_the_sections_the_algorithm_never_reads():
     assert training_digest(make_train_config("smoke", run__algo="ppo", env__reward__slope=0.1)) != \
         training_digest(ppo)
     assert training_digest(ppo) != training_digest(td3)
-
-
-def test_a_study_resumes_with_the_configs_it_started_with(tmp_path, caplog):
-    from uav_marl.study.engine import started_trials
-    from uav_marl.train.config import save_train_config
-
-    spec = spec_from_dict(tiny_spec())
-    trials = spec.trials()
-    first = trials[0]
-    # As if the preset had changed since the start: engine.json holds another config for one trial.
-    then = dataclasses.replace(first.config, td3=dataclasses.replace(first.config.td3, learning_rate=0.5))
-    engine = {"trial_configs": {t.key: train_config_to_dict(then if t is first else t.config) for t in trials}}
-    with caplog.at_level("WARNING", logger="uav_marl.study.engine"):
-        started = started_trials(spec, tmp_path, engine)
-    assert started[0].config == then and started[1:] == trials[1:] and first.key in caplog.text
-    # A study from before engine.json kept them: a trial run with another config is refused.
-    run_dir = first.run_dir(tmp_path)
-    run_dir.mkdir(parents=True)
-    save_train_config(then, run_dir / "config.yaml")
-    (run_dir / "manifest.json").write_text("{}")
-    with pytest.raises(ConfigError, match="another config than"):
-        started_trials(spec, tmp_path, {})
-    save_train_config(first.config, run_dir / "config.yaml")
-    assert started_trials(spec, tmp_path, {}) == trials
 
 
 def test_a_bad_spec_file_fails_before_anything_starts(tmp_path, capsys):

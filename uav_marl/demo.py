@@ -19,8 +19,8 @@ from uav_marl.report import report_from_folders
 from uav_marl.study.engine import run_study
 from uav_marl.study.report import write_study_report
 from uav_marl.study.spec import spec_from_dict
+from uav_marl.study.studydir import StudyDir
 from uav_marl.train.policy import load_policy
-from uav_marl.train.rundir import RunDir
 
 ALGORITHMS = ("td3", "ppo")
 
@@ -37,7 +37,7 @@ def run_demo(out: str | os.PathLike = "demo-output", preset: str = "quick", seed
     out = Path(out)
     spec = spec_from_dict(demo_spec(preset, seed), source="demo")
     study = run_study(spec, out / "study")
-    runs = {trial.arm: RunDir(trial.run_dir(study)) for trial in spec.trials()}
+    runs = {trial.arm: StudyDir(study).run(trial) for trial in spec.trials()}
     config = runs["td3"].config().env
     policies = {algo: load_policy(run.path, name=algo) for algo, run in runs.items()}
     policies.update({name: make_controller(name, config) for name in CONTROLLERS})

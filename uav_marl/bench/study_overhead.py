@@ -8,7 +8,6 @@ Tune's experiment snapshots.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -21,11 +20,10 @@ import yaml
 
 from uav_marl.bench.timing import machine_description
 from uav_marl.bench.writer import write_benchmarks
-from uav_marl.study.final_eval import info_file
 from uav_marl.study.spec import spec_from_dict
+from uav_marl.study.studydir import StudyDir
 from uav_marl.tables import markdown_table
 from uav_marl.train.config import save_train_config
-from uav_marl.train.rundir import RunDir
 
 CLI = [sys.executable, "-m", "uav_marl.cli"]
 QUICK_EPISODES = 960
@@ -56,8 +54,7 @@ def engine_overhead(episodes: int = 80, eval_every: int = 16, seeds: int = 2, pr
         (root / "spec.yaml").write_text(yaml.safe_dump(spec))
         engine = _timed([*CLI, "study", "run", str(root / "spec.yaml"), "--out", str(root / "study"),
                          "--max-concurrent", "1"])
-        evaluation = sum(json.loads(info_file(RunDir(t.run_dir(root / "study"))).read_text())["evaluation_seconds"]
-                         for t in trials)
+        evaluation = sum(StudyDir(root / "study").final_eval(t).info()["evaluation_seconds"] for t in trials)
     per_trial = (engine - evaluation - sum(direct)) / seeds
     quick_trial = sum(direct) / seeds * QUICK_EPISODES / episodes
     return {"trials": seeds, "episodes per trial": episodes, "reports per trial": episodes // eval_every,

@@ -8,32 +8,21 @@ driver, `study run` or `study resume`, starts a fresh Tune experiment with a nam
 the trials that have no final evaluation yet, and each of them resumes its run directory exactly,
 as ``train --resume`` does. So a study directory handed over by someone else runs no code of
 theirs, a kill at any moment leaves nothing half-restorable, and a resume may change
-`max_concurrent`.
+`max_concurrent` (engine.json records each driver's).
 
-Study directory::
-
-    study.yaml      the validated spec
-    engine.json     the trials' resolved configs, the trials copied from another study
-                    (``reused``), the cluster address and storage given at the start (null: local),
-                    and the names of the Tune experiments its drivers ran (``experiments``)
-    trials/<arm>/seed_<k>/   run directories (plus final_eval/ after training)
-    tune/<experiment>/       Tune's logs of each driver (local storage; never read back)
-    report/         written by `uav-marl study report`
+The study directory's layout, its lock and engine.json are `uav_marl.study.studydir.StudyDir`'s.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import functools
 import hashlib
 import importlib.util
-import json
 import logging
 import os
 import shutil
 import tempfile
-import threading
 import time
 import uuid
 from collections.abc import Sequence
@@ -41,12 +30,13 @@ from pathlib import Path
 from typing import Any
 
 import psutil
-from filelock import FileLock, Timeout
-from tqdm import tqdm
 
-from uav_marl.config import ConfigError, atomic_write_text, write_mapping
-from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation, info_file
-from uav_marl.study.spec import StudySpec, Trial, load_spec, read_spec_file, spec_from_dict
+from uav_marl.config import ConfigError
+from uav_marl.provenance import cpu_model
+from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation
+from uav_marl.study.progress import StudyProgress
+from uav_marl.study.spec import StudySpec, Trial, load_spec
+from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
@@ -60,8 +50,8 @@ except ImportError:  # the study extra is optional; `require_study_extra` says h
 logger = logging.getLogger(__name__)
 
 INSTALL_HINT = "the study engine needs Ray Tune and rliable: pip install 'uav-marl[study]'"
-LOCAL_STORAGE = "tune"
-"""The folder of the study directory that holds Tune's experiments when no --storage is given."""
+CPUS_PER_TRIAL = 1
+"""CPUs Tune gives each trial (and torch threads: the trials' run.torch_threads)."""
 
 
 def require_study_extra() -> None:
@@ -100,57 +90,6 @@ def train_trial(params: dict[str, Any]) -> None:
             stop=hook)
     final_evaluation(run.path, episodes=params.get("final_episodes", FINAL_EPISODES))
     tune.report({"done": True, **run.manifest().get("progress", {})})
-
-
-class StudyProgress:
-    """One progress bar for the whole study, fed by polling the trials' run directories (so it
-    works the same for a fresh and a restored experiment): episodes over all trials, trials
-    done and running. The rate and ETA count only the episodes trained since the bar started,
-    so a resumed study's earlier trials do not inflate them."""
-
-    def __init__(self, run_dirs: list[Path], episodes: list[int], interval: float = 2.0) -> None:
-        self.runs, self.episodes, self.interval = [RunDir(p) for p in run_dirs], episodes, interval
-        self.bar = tqdm(total=sum(episodes), initial=self._count(checkpointed=True)[2], unit="episode",
-                        desc="study", dynamic_ncols=True)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._poll, daemon=True)
-
-    def __enter__(self) -> StudyProgress:
-        self.refresh()
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.refresh()
-        self.bar.close()
-
-    def _poll(self) -> None:
-        while not self._stop.wait(self.interval):
-            self.refresh()
-
-    def _count(self, checkpointed: bool = False) -> tuple[int, int, int]:
-        """(trials done, trials running, episodes trained over all trials); `checkpointed` counts
-        an unfinished trial up to its last checkpoint only (where a resume rewinds it to)."""
-        done = running = episodes = 0
-        for run, total in zip(self.runs, self.episodes, strict=True):
-            if info_file(run).exists():
-                done, episodes = done + 1, episodes + total
-            elif run.exists():
-                running += 1
-                if not checkpointed:
-                    trained = run.train_rows()
-                else:
-                    trained = run.manifest().get("progress", {}).get("episodes", 0) if run.is_run() else 0
-                episodes += min(total, trained)
-        return done, running, episodes
-
-    def refresh(self) -> None:
-        done, running, episodes = self._count()
-        self.bar.n = episodes
-        self.bar.set_postfix_str(f"trials done {done}/{len(self.runs)}, running {running}", refresh=False)
-        self.bar.refresh()
 
 
 class StudyInterrupted(KeyboardInterrupt):
@@ -212,49 +151,15 @@ def experiment_name(study: str) -> str:
     return f"{study}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
 
 
-def tune_storage(study_dir: Path, engine: dict[str, Any]) -> str:
-    """Where this study's drivers put their Tune experiments: the storage given when the study
-    started (a cluster's shared path), else the study's own ``tune/`` folder."""
-    return engine.get("storage") or str(study_dir / LOCAL_STORAGE)
-
-
 def _trial_dirname(trial: Any) -> str:
     params = trial.config["trial"]
     return f"{params['arm']}-seed_{params['seed']}"
 
 
-def _param_space(trials: list[Trial], study_dir: Path) -> dict[str, Any]:
-    grid = [{"arm": t.arm, "seed": t.seed, "run_dir": str(t.run_dir(study_dir).resolve()),
+def _param_space(trials: list[Trial], study: StudyDir) -> dict[str, Any]:
+    grid = [{"arm": t.arm, "seed": t.seed, "run_dir": str(study.trial_dir(t).resolve()),
              "config": train_config_to_dict(t.config)} for t in trials]
     return {"trial": tune.grid_search(grid)}
-
-
-def started_trials(spec: StudySpec, study_dir: Path, engine: dict[str, Any]) -> list[Trial]:
-    """The study's trials with the configs it started with.
-
-    study.yaml names a training preset, so resolving it again after a preset changed would give
-    the trials not yet started another config than their finished siblings. The configs resolved
-    at the start are in engine.json (``trial_configs``) and win; a study from before they were
-    kept is resolved again, and refused if a trial it already ran has another config than that.
-    """
-    trials = spec.trials()
-    stored = engine.get("trial_configs")
-    if stored is not None:
-        started = [dataclasses.replace(t, config=train_config_from_dict(stored[t.key])) for t in trials]
-        changed = [t.key for t, s in zip(trials, started, strict=True)
-                   if training_digest(t.config) != training_digest(s.config)]
-        if changed:
-            logger.warning(f"{study_dir}: the spec now resolves to other configs for {', '.join(changed)} "
-                           "(a preset changed); resuming with the configs the study started with")
-        return started
-    for trial in trials:
-        run = RunDir(trial.run_dir(study_dir))
-        if run.is_run() and training_digest(run.config()) != training_digest(trial.config):
-            raise ConfigError(f"{run.path}: was trained with another config than {study_dir}/study.yaml resolves "
-                              "to now (a preset changed since the study started); resume it with the code it "
-                              "started with (manifest.json's code_revision), or start a new study with --reuse "
-                              "of this one")
-    return trials
 
 
 def study_trial(params: dict[str, Any]) -> None:
@@ -263,27 +168,16 @@ def study_trial(params: dict[str, Any]) -> None:
 
 
 def _trainable() -> Any:
-    return tune.with_resources(study_trial, {"cpu": 1})  # one CPU (and one torch thread) per trial
+    return tune.with_resources(study_trial, {"cpu": CPUS_PER_TRIAL})
 
 
-def study_lock(study_dir: Path) -> FileLock:
-    """Hold the study directory for this driver: a second `study run` or `study resume` of the
-    same study is refused at once (its trials would meet this one's in their run directories)."""
-    lock = FileLock(study_dir / "study.lock")
-    try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        raise ConfigError(f"{study_dir} is in use by another `uav-marl study` driver; wait for it to end "
-                          "or stop it, then resume") from None
-    return lock
-
-
-def _run(trials: list[Trial], pending: list[Trial], study_dir: Path, tuner: Any, show_progress: bool,
+def _run(trials: list[Trial], pending: list[Trial], study: StudyDir, tuner: Any, show_progress: bool,
          connected: bool) -> Path:
+    study_dir = study.path
     os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C ends the driver; Tune's restore hint does not apply
     try:
         if show_progress:
-            with StudyProgress([t.run_dir(study_dir) for t in trials], [t.config.run.episodes for t in trials]):
+            with StudyProgress([study.trial_dir(t) for t in trials], [t.config.run.episodes for t in trials]):
                 results = tuner.fit()
         else:
             results = tuner.fit()
@@ -298,26 +192,23 @@ def _run(trials: list[Trial], pending: list[Trial], study_dir: Path, tuner: Any,
     return study_dir
 
 
-def _launch(spec: StudySpec, trials: list[Trial], study_dir: Path, engine: dict[str, Any], max_concurrent: int | None,
+def _launch(spec: StudySpec, trials: list[Trial], study: StudyDir, engine: EngineRecord, max_concurrent: int | None,
             progress: bool, address: str | None) -> Path:
     """Train every trial of `trials` that has no final evaluation yet, in a new Tune experiment of
-    this driver's own; each resumes its run directory, if it has one."""
-    pending = [t for t in trials if not info_file(RunDir(t.run_dir(study_dir))).exists()]
+    this driver's own; each resumes its run directory, if it has one. engine.json records the
+    experiment and how many trials it runs at once."""
+    pending = [t for t in trials if not study.final_eval(t).complete()]
     if not pending:
-        logger.info(f"{study_dir}: every trial has finished")
-        return study_dir
+        logger.info(f"{study}: every trial has finished")
+        return study.path
     concurrency = max_concurrent or os.cpu_count() or 1
-    connected = _init_ray(address, concurrency, study_dir)
+    connected = _init_ray(address, concurrency, study.path)
     name = experiment_name(spec.name)
-    engine["experiments"] = [*engine.get("experiments", []), name]
-    write_engine(study_dir, engine)
-    tuner = tune.Tuner(_trainable(), param_space=_param_space(pending, study_dir),
-                       **_tuner_args(tune_storage(study_dir, engine), name, concurrency))
-    return _run(trials, pending, study_dir, tuner, progress, connected)
-
-
-def write_engine(study_dir: Path, engine: dict[str, Any]) -> None:
-    atomic_write_text(study_dir / "engine.json", json.dumps(engine, indent=2) + "\n")
+    engine = engine.with_driver(name, concurrency, CPUS_PER_TRIAL, f"{cpu_model()}, {os.cpu_count()} cores")
+    study.write_engine(engine)
+    tuner = tune.Tuner(_trainable(), param_space=_param_space(pending, study),
+                       **_tuner_args(study.tune_storage(engine), name, concurrency))
+    return _run(trials, pending, study, tuner, progress, connected)
 
 
 def check_max_concurrent(max_concurrent: int | None) -> None:
@@ -353,16 +244,17 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
     given = [reuse] if isinstance(reuse, str | os.PathLike) else list(reuse)
     sources = [Path(r).resolve() for r in given]
     for name, source in zip(given, sources, strict=True):
-        if not (source / "study.yaml").is_file():
-            raise ConfigError(f"--reuse {name}: not a study directory (no study.yaml)")
-    study_dir = Path(out or Path("studies") / spec.name).resolve()
+        if not StudyDir(source).is_study():
+            raise ConfigError(f"--reuse {name}: not a study directory (no {StudyDir.SPEC})")
+    study = StudyDir(Path(out or Path("studies") / spec.name).resolve())
+    study_dir = study.path
     if study_dir.exists() and not study_dir.is_dir():
         raise ConfigError(f"--out {study_dir}: is a file, not a folder; give a new or empty folder")
     if address and not storage:
         raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
                           "(Ray needs shared storage across nodes since 2.7)")
-    if (study_dir / "engine.json").exists():
-        stored = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
+    if study.started():
+        stored = study.spec()
         if stored.to_dict() != spec.to_dict():
             raise FileExistsError(f"{study_dir} holds another study ('{stored.name}'); choose another --out, or "
                                   f"continue that one with `uav-marl study resume {study_dir}`")
@@ -372,26 +264,23 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         return resume_study(study_dir, max_concurrent=max_concurrent, progress=progress, address=address)
     if study_dir in sources:
         raise ConfigError("--reuse: give another study's directory than --out")
-    if (study_dir / "study.yaml").exists():
+    if study.is_study():
         raise FileExistsError(f"{study_dir} holds a study that never started; remove it or choose another --out")
     if study_dir.exists() and any(study_dir.iterdir()):
         raise FileExistsError(f"{study_dir} is not empty and holds no study; choose another --out")
     study_dir.mkdir(parents=True, exist_ok=True)
-    lock = study_lock(study_dir)
-    try:
-        return _start(spec, study_dir, storage, address, max_concurrent, progress, sources)
-    finally:
-        lock.release()
+    with study.lock():
+        return _start(spec, study, storage, address, max_concurrent, progress, sources)
 
 
 def finished_trials_by_config(source: Path) -> dict[str, Path]:
     """{training digest: run directory} of `source`'s finished, evaluated trials; a trial whose
     config this code cannot read (another version's fields) is skipped with a warning."""
     finished: dict[str, Path] = {}
-    for run_dir in sorted((source / "trials").glob("*/seed_*")):
+    for run_dir in StudyDir(source).run_dirs():
         run = RunDir(run_dir)
         try:
-            if run.is_run() and run.finished() and info_file(run).exists():
+            if run.is_run() and run.finished() and FinalEvalDir.of(run).complete():
                 finished.setdefault(training_digest(run.config()), run_dir)
         except (ConfigError, OSError, ValueError) as err:
             logger.warning(f"--reuse: skipping {run_dir} ({str(err).splitlines()[0]})")
@@ -410,7 +299,7 @@ def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
     shutil.copy2(source, target)
 
 
-def reuse_trials(trials: list[Trial], study_dir: Path, finished: dict[str, Path]) -> dict[str, str]:
+def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]) -> dict[str, str]:
     """Copy the `finished` trials (`finished_trials_by_config`) into the `trials` that train the
     same; each copy lands whole or not at all (copied beside, then renamed). The
     checkpoints and the final model, nearly all of a run's bytes, are hard links to the origin's.
@@ -422,8 +311,7 @@ def reuse_trials(trials: list[Trial], study_dir: Path, finished: dict[str, Path]
         origin = finished.get(training_digest(trial.config))
         if origin is None:
             continue
-        target = trial.run_dir(study_dir)
-        partial = target.with_name(f".{target.name}.copying")
+        target, partial = study.trial_dir(trial), study.copying_dir(trial)
         shutil.rmtree(partial, ignore_errors=True)
         shutil.copytree(origin, partial, copy_function=functools.partial(_link_or_copy, RunDir(origin)))
         os.replace(partial, target)
@@ -431,20 +319,19 @@ def reuse_trials(trials: list[Trial], study_dir: Path, finished: dict[str, Path]
     return copies
 
 
-def _start(spec: StudySpec, study_dir: Path, storage: str | None, address: str | None,
+def _start(spec: StudySpec, study: StudyDir, storage: str | None, address: str | None,
            max_concurrent: int | None, progress: bool, sources: Sequence[Path]) -> Path:
     finished: dict[str, Path] = {}
     for source in reversed(sources):  # the first source given wins a config that several hold
         finished |= finished_trials_by_config(source)
-    write_mapping(spec.to_dict(), study_dir / "study.yaml")
+    study.write_spec(spec)
     trials = spec.trials()
-    reused = reuse_trials(trials, study_dir, finished)
+    reused = reuse_trials(trials, study, finished)
     if sources:
         logger.info(f"reused {len(reused)} of {len(trials)} trials from {', '.join(map(str, sources))}")
-    engine = {"storage": storage, "address": address, "reused": reused, "experiments": [],
-              "trial_configs": {t.key: train_config_to_dict(t.config) for t in trials}}
-    write_engine(study_dir, engine)
-    return _launch(spec, trials, study_dir, engine, max_concurrent, progress, address)
+    engine = EngineRecord(storage=storage, address=address, reused=reused, trial_configs=study.trial_configs(trials))
+    study.write_engine(engine)
+    return _launch(spec, trials, study, engine, max_concurrent, progress, address)
 
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,
@@ -456,37 +343,23 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
     """
     require_study_extra()
     check_max_concurrent(max_concurrent)
-    study_dir = Path(study_dir).resolve()
-    if not (study_dir / "engine.json").is_file():
-        raise ConfigError(f"{study_dir}: not a study directory (no engine.json); start one with `uav-marl study run`")
-    lock = study_lock(study_dir)
-    try:
-        return _resume(study_dir, max_concurrent, progress, address)
-    finally:
-        lock.release()
+    study = StudyDir(Path(study_dir).resolve())
+    if not study.started():
+        raise ConfigError(f"{study}: not a study directory (no {StudyDir.ENGINE}); start one with `uav-marl study run`")
+    with study.lock():
+        return _resume(study, max_concurrent, progress, address)
 
 
-def _resume(study_dir: Path, max_concurrent: int | None, progress: bool, address: str | None) -> Path:
-    engine = read_engine(study_dir)
-    spec = spec_from_dict(read_spec_file(study_dir / "study.yaml"), source=str(study_dir / "study.yaml"))
-    trials = started_trials(spec, study_dir, engine)
+def _resume(study: StudyDir, max_concurrent: int | None, progress: bool, address: str | None) -> Path:
+    engine = study.read_engine()
+    spec = study.spec()
+    trials = study.trials(engine)
+    if engine.trial_configs is not None:
+        study.warn_if_spec_changed(trials)
     for trial in trials:
-        if not trial.run_dir(study_dir).exists():
-            copied = engine["reused"].pop(trial.key, None)
+        if not study.trial_dir(trial).exists():
+            copied = engine.reused.get(trial.key)
+            engine = engine.without_reused(trial.key)
             origin = f" (was copied from {copied})" if copied else ""
-            logger.warning(f"{trial.key}: no run directory in {study_dir}{origin}; training it from the start")
-    return _launch(spec, trials, study_dir, engine, max_concurrent, progress, address or engine.get("address"))
-
-
-def read_engine(study_dir: Path) -> dict[str, Any]:
-    """engine.json, with a study from before drivers named their own experiments brought up to
-    date: its Tune state is never read, and a storage that was the study's own folder (written as
-    an absolute path, which in a copied study names the original) becomes local."""
-    engine = json.loads((study_dir / "engine.json").read_text())
-    if "experiment" in engine:
-        storage = engine.pop("experiment") and engine.get("storage")
-        if storage and "://" not in storage and (Path(storage) / "study.yaml").exists():
-            engine["storage"] = None
-    engine.setdefault("reused", {})
-    engine.setdefault("experiments", [])
-    return engine
+            logger.warning(f"{trial.key}: no run directory in {study}{origin}; training it from the start")
+    return _launch(spec, trials, study, engine, max_concurrent, progress, address or engine.address)

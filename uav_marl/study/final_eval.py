@@ -1,9 +1,11 @@
 """The final evaluation of a trial, cached in its run directory.
 
-``final_eval/`` holds ``episodes.csv`` (K episodes per evaluation scenario on the fixed
-evaluation seed), ``sweep.csv`` (the wind-speed sweep) and ``info.json`` (K, the model's
-checksum, and the budget the run spent: episodes, environment steps, gradient updates,
-wall-clock). A cache whose K or model checksum differ is recomputed.
+``final_eval/`` (`FinalEvalDir`) holds ``episodes.csv`` (K episodes per evaluation scenario on the
+fixed evaluation seed, with every metric of `run_episodes`, on-station R_fair included),
+``sweep.csv`` (the wind-speed sweep) and ``info.json`` (K, the model's checksum, and the budget
+the run spent: episodes, environment steps, gradient updates, wall-clock). A cache whose K or
+model checksum differ, or whose episodes lack the on-station metrics (written before they
+existed), is recomputed; the evaluation is deterministic, so the other numbers come out the same.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from uav_marl.config import EVAL_SCENARIOS, atomic_write_text
+from uav_marl.core.episode import ON_STATION_METRICS
 from uav_marl.evaluation import EVAL_SEED, SWEEP_SPEEDS, evaluate, wind_sweep, write_frame
+from uav_marl.study.studydir import FinalEvalDir
 from uav_marl.train.config import TrainConfig
 from uav_marl.train.policy import TrainedPolicy
 from uav_marl.train.rundir import RunDir
@@ -25,19 +29,6 @@ FINAL_EPISODES = 10
 """Episodes per scenario of the final evaluation (the report's --episodes default)."""
 SWEEP_EPISODES = 3
 """Episodes per (speed, scenario) of the sweep."""
-
-
-def info_file(run: RunDir) -> Path:
-    """final_eval/info.json: present once the final evaluation is complete (written last)."""
-    return run.final_eval_dir / "info.json"
-
-
-def episodes_file(run: RunDir) -> Path:
-    return run.final_eval_dir / "episodes.csv"
-
-
-def sweep_file(run: RunDir) -> Path:
-    return run.final_eval_dir / "sweep.csv"
 
 
 def gradient_steps(model: Any, config: TrainConfig) -> int:
@@ -56,26 +47,32 @@ def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
     manifest = run.manifest()
     if not manifest.get("finished"):
         raise RuntimeError(f"{run}: the run has not finished; resume it before its final evaluation")
-    folder = run.final_eval_dir
+    folder = FinalEvalDir.of(run)
     wanted = {"episodes": episodes, "seed": EVAL_SEED, "sweep_speeds": list(sweep_speeds),
               "sweep_episodes": sweep_episodes, "model_sha256": manifest["final_model"]["sha256"]}
-    info_path = info_file(run)
-    if info_path.exists():
-        info = json.loads(info_path.read_text())
-        if all(info.get(k) == v for k, v in wanted.items()):
+    if folder.complete():
+        info = folder.info()
+        if all(info.get(k) == v for k, v in wanted.items()) and _has_on_station(folder.episodes_file):
             return info
     started = time.perf_counter()
     model, config = load_run_model(run.path)
     policy = TrainedPolicy(model, config.run.mode, config.run.algo)
     frame = evaluate({"trained": policy}, config.env, EVAL_SCENARIOS, episodes=episodes, seed=EVAL_SEED)
     sweep = wind_sweep({"trained": policy}, config.env, sweep_speeds, EVAL_SCENARIOS, sweep_episodes, EVAL_SEED)
-    folder.mkdir(exist_ok=True)
-    write_frame(frame.drop(columns="policy"), episodes_file(run))
-    write_frame(sweep.drop(columns="policy"), sweep_file(run))
+    folder.path.mkdir(exist_ok=True)
+    write_frame(frame.drop(columns="policy"), folder.episodes_file)
+    write_frame(sweep.drop(columns="policy"), folder.sweep_file)
     train_rows = run.train_metrics()
     info = {**wanted, "algo": config.run.algo, "mode": config.run.mode, "train_episodes": len(train_rows),
             "env_steps": int(model.num_timesteps), "gradient_steps": gradient_steps(model, config),
             "wall_seconds": float(train_rows["wall_seconds"].iloc[-1]) if len(train_rows) else 0.0,
             "evaluation_seconds": time.perf_counter() - started}
-    atomic_write_text(info_path, json.dumps(info, indent=2) + "\n")
+    atomic_write_text(folder.info_file, json.dumps(info, indent=2) + "\n")
     return info
+
+
+def _has_on_station(episodes_file: Path) -> bool:
+    """Whether a cached episodes.csv has the on-station metrics (one written before them has not)."""
+    with open(episodes_file) as handle:
+        header = handle.readline().strip().split(",")
+    return set(ON_STATION_METRICS) <= set(header)

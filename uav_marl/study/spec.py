@@ -115,11 +115,13 @@ class Trial:
 
     @property
     def key(self) -> str:
-        return f"{self.arm}/seed_{self.seed}"
+        """"<arm>/seed_<k>": the trial's name in engine.json (its run directory: `StudyDir.trial_dir`)."""
+        return trial_key(self.arm, self.seed)
 
-    def run_dir(self, study_dir: str | os.PathLike) -> Path:
-        """Where the trial's run directory lies inside the study directory."""
-        return Path(study_dir) / "trials" / self.arm / f"seed_{self.seed}"
+
+def trial_key(arm: str, seed: int) -> str:
+    """The name of the trial of `arm` at `seed`: "<arm>/seed_<k>"."""
+    return f"{arm}/seed_{seed}"
 
 
 @dataclass(frozen=True)
@@ -143,10 +145,14 @@ class StudySpec:
         except ConfigError as err:
             raise ConfigError(f"study '{self.name}', arm '{arm}': {err}") from err
 
-    def trials(self) -> list[Trial]:
+    def grid(self) -> list[tuple[str, int]]:
         """Every (arm, seed), seed by seed (every arm of a seed before the next seed), so that a
         study stopped part-way has all its arms at fewer seeds."""
-        return [Trial(arm, seed, self.arm_config(arm, seed)) for seed in self.seeds for arm in self.arms]
+        return [(arm, seed) for seed in self.seeds for arm in self.arms]
+
+    def trials(self) -> list[Trial]:
+        """Every trial of `grid`, its config resolved from the spec now."""
+        return [Trial(arm, seed, self.arm_config(arm, seed)) for arm, seed in self.grid()]
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "train_preset": self.train_preset, "seeds": list(self.seeds),
@@ -159,8 +165,12 @@ def _require(condition: bool, message: str) -> None:
         raise ConfigError(message)
 
 
-def spec_from_dict(data: Mapping[str, Any], source: str = "spec") -> StudySpec:
-    """Validate a spec mapping and resolve every trial once (so bad fields fail now)."""
+def spec_from_dict(data: Mapping[str, Any], source: str = "spec", resolve: bool = True) -> StudySpec:
+    """Validate a spec mapping and, with `resolve`, resolve every trial once (so bad fields fail now).
+
+    A started study's trials keep the configs resolved when it started (`StudyDir.trials`), so its
+    study.yaml is read with `resolve` off: a preset changed or removed since does not matter.
+    """
     _require(isinstance(data, Mapping), f"{source}: got {type(data).__name__}; expected a mapping of "
              f"{', '.join(SPEC_KEYS)}")
     for key in data:
@@ -204,7 +214,8 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "spec") -> StudySpec:
     _require(len(set(pairs)) == len(pairs), f"{source}: compare: a pair is listed twice")
     spec = StudySpec(name=name, train_preset=preset, seeds=tuple(int(s) for s in seeds), overrides=dict(overrides),
                      arms={arm: dict(o or {}) for arm, o in arms.items()}, compare=tuple(pairs))
-    spec.trials()  # resolves every config: unknown fields and out-of-range values fail here
+    if resolve:
+        spec.trials()  # resolves every config: unknown fields and out-of-range values fail here
     return spec
 
 

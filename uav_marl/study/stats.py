@@ -9,6 +9,7 @@ rliable's stratified bootstrap with a fixed random state, so a report is reprodu
 from __future__ import annotations
 
 import functools
+import inspect
 import warnings
 from collections.abc import Callable, Mapping
 
@@ -17,7 +18,8 @@ from rliable import library as rly
 from rliable import metrics
 
 REPS = 2000
-"""Bootstrap replications (rliable's default is 50,000; 2,000 keeps a report to seconds)."""
+"""Bootstrap replications (rliable's default is 50,000; 2,000 keeps a report to seconds); the
+functions here read it when called, where their `reps` is not given."""
 SEED = 0
 
 
@@ -32,10 +34,16 @@ def _reproducible(func: Callable) -> Callable:
     random_state it is given, so the global state is seeded for the call (and restored after);
     and rliable hands arch a `random_state`, which arch 7 deprecates with a FutureWarning.
     Degenerate resamples (one seed) warn about nan; the report's verdicts need 3 seeds anyway.
+    A `reps` not given is `REPS` at the call.
     """
+    signature = inspect.signature(func)
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        call = signature.bind(*args, **kwargs)
+        if call.arguments.get("reps") is None:  # `REPS` as it is at the call
+            call.arguments["reps"] = REPS
+        args, kwargs = call.args, call.kwargs
         saved = np.random.get_state()
         np.random.seed(SEED)
         try:
@@ -52,7 +60,7 @@ def _reproducible(func: Callable) -> Callable:
 
 
 @_reproducible
-def aggregate_intervals(scores: Mapping[str, np.ndarray], reps: int = REPS) -> dict[str, dict[str, float]]:
+def aggregate_intervals(scores: Mapping[str, np.ndarray], reps: int | None = None) -> dict[str, dict[str, float]]:
     """{arm: {iqm, iqm_low, iqm_high, mean, mean_low, mean_high}} over runs x tasks."""
 
     def both(x: np.ndarray) -> np.ndarray:
@@ -67,19 +75,19 @@ def aggregate_intervals(scores: Mapping[str, np.ndarray], reps: int = REPS) -> d
 
 @_reproducible
 def paired_statistic(x: np.ndarray, y: np.ndarray, func: Callable[[np.ndarray, np.ndarray], float],
-                     reps: int = REPS) -> tuple[float, float, float]:
+                     reps: int | None = None) -> tuple[float, float, float]:
     """(estimate, low, high) of func(x, y) with x and y resampled independently per task."""
     points, intervals = rly.get_interval_estimates({"pair": (x, y)}, lambda a, b: np.array([func(a, b)]),
                                                    reps=reps, random_state=_state())
     return float(points["pair"][0]), float(intervals["pair"][0, 0]), float(intervals["pair"][1, 0])
 
 
-def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS) -> tuple[float, float, float]:
+def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int | None = None) -> tuple[float, float, float]:
     """P(X > Y) averaged over tasks (Mann-Whitney U / (n_x n_y)), with its interval."""
     return paired_statistic(x, y, metrics.probability_of_improvement, reps)
 
 
-def std_ratio(x: np.ndarray, y: np.ndarray, reps: int = REPS) -> tuple[float, float, float]:
+def std_ratio(x: np.ndarray, y: np.ndarray, reps: int | None = None) -> tuple[float, float, float]:
     """Std over runs of X's run means divided by Y's (below 1: X varies less), with its interval."""
 
     def ratio(a: np.ndarray, b: np.ndarray) -> float:
@@ -90,7 +98,7 @@ def std_ratio(x: np.ndarray, y: np.ndarray, reps: int = REPS) -> tuple[float, fl
 
 
 @_reproducible
-def iqm_curves(curves: Mapping[str, np.ndarray], reps: int = REPS) -> dict[str, np.ndarray]:
+def iqm_curves(curves: Mapping[str, np.ndarray], reps: int | None = None) -> dict[str, np.ndarray]:
     """{arm: array (3, points)}: IQM over runs x tasks at each point, with its low and high bound."""
     out = {}
     for arm, scores in curves.items():
@@ -103,7 +111,7 @@ def iqm_curves(curves: Mapping[str, np.ndarray], reps: int = REPS) -> dict[str, 
 
 
 @_reproducible
-def mean_curves(curves: Mapping[str, np.ndarray], reps: int = REPS) -> dict[str, np.ndarray]:
+def mean_curves(curves: Mapping[str, np.ndarray], reps: int | None = None) -> dict[str, np.ndarray]:
     """{arm: array (3, points)}: mean over runs x tasks at each point, with its low and high bound."""
     points, intervals = rly.get_interval_estimates(dict(curves), lambda x: x.mean(axis=(0, 1)), reps=reps,
                                                    random_state=_state())
@@ -112,7 +120,7 @@ def mean_curves(curves: Mapping[str, np.ndarray], reps: int = REPS) -> dict[str,
 
 @_reproducible
 def performance_profiles(scores: Mapping[str, np.ndarray], taus: np.ndarray,
-                         reps: int = REPS) -> dict[str, np.ndarray]:
+                         reps: int | None = None) -> dict[str, np.ndarray]:
     """{arm: array (3, len(taus))}: fraction of (run, task) scores above each tau, with bounds."""
     profiles, intervals = rly.create_performance_profile(dict(scores), taus, reps=reps)
     return {arm: np.vstack([profiles[arm], intervals[arm]]) for arm in scores}
@@ -126,3 +134,13 @@ def verdict(low: float, high: float, threshold: float, higher_holds: bool = True
         above, below = below, above
     return "holds" if above else "does not hold" if below else "inconclusive at this budget"
 
+
+
+MIN_SEEDS = 3
+"""Fewest seeds per arm for a verdict; with fewer, bootstrap intervals are degenerate."""
+TOO_FEW = f"inconclusive (fewer than {MIN_SEEDS} seeds)"
+
+
+def seeded_verdict(seeds: int, low: float, high: float, threshold: float, higher_holds: bool = True) -> str:
+    """`verdict`, or `TOO_FEW` while the fewest seeds of the arms compared are below `MIN_SEEDS`."""
+    return TOO_FEW if seeds < MIN_SEEDS else verdict(low, high, threshold, higher_holds)

@@ -1,0 +1,157 @@
+"""The study report in parts on hand-made data (no training, no Ray): the paper's "near 22" judged
+on the on-station R_fair against hover_oracle's, what no policy reaches said plainly, and
+report.md's facts taken from the study (its drivers' concurrency and machine), not from the
+machine the report is written on."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uav_marl.config import EVAL_SCENARIOS
+from uav_marl.study import stats
+from uav_marl.study.claims import PAPER, on_station_targets, paper_claims, unreachable_note
+from uav_marl.study.collect import (
+    ARRIVED,
+    ON_STATION,
+    StudyData,
+    aggregate,
+    aggregate_table,
+    comparisons,
+    episode_means,
+    time_to_target,
+)
+from uav_marl.study.markdown import concurrency_text, render
+from uav_marl.study.spec import spec_from_dict
+from uav_marl.study.studydir import EngineRecord, StudyDir
+
+SEEDS = (0, 1, 2, 3, 4)
+SPEC = {"name": "paperish", "train_preset": "smoke", "seeds": list(SEEDS),
+        "arms": {"td3": {"run": {"algo": "td3"}}, "ppo": {"run": {"algo": "ppo"}}}, "compare": [["td3", "ppo"]]}
+DRIVERS = EngineRecord().with_driver("paperish-1", 3, 1, "Test CPU, 8 cores")
+
+
+def study_data(tmp_path, on_station: dict[str, float | None], average: dict[str, float]) -> StudyData:
+    """Five seeds per arm whose final R_fair (episode average, and on station; None: never on
+    station) scatter by +-0.2 around the given values; curves, budgets and training tails to match."""
+    spec = spec_from_dict(SPEC)
+    scores, curves, sweep, budgets, tails = [], [], [], [], []
+    for arm in spec.arms:
+        for k, seed in enumerate(SEEDS):
+            jitter = 0.1 * (k - 2)
+            for scenario in EVAL_SCENARIOS:
+                on = on_station[arm]
+                scores.append({"arm": arm, "seed": seed, "scenario": scenario, "episodes": 10,
+                               "r_fair": average[arm] + jitter, ON_STATION: math.nan if on is None else on + jitter,
+                               ARRIVED: 0 if on is None else 10})
+                curves += [{"arm": arm, "seed": seed, "episode": e, "env_steps": 256 * e, "wall_seconds": 6.0 * e,
+                            "scenario": scenario, "r_fair": average[arm] * e / 20 + jitter, "reward": 0.5}
+                           for e in (10, 20)]
+            sweep += [{"arm": arm, "seed": seed, "wind_speed": w, "r_fair": average[arm] - w / 4} for w in (0.0, 6.0)]
+            budgets.append({"arm": arm, "seed": seed, "episodes": 20, "env_steps": 5120, "gradient_steps": 1280,
+                            "wall_seconds": 120.0})
+            tails.append({"arm": arm, "seed": seed, "train_reward": 0.6 + jitter, "train_reward_std": 0.1,
+                           "train_r_fair": average[arm]})
+    return StudyData(spec, StudyDir(tmp_path), DRIVERS, spec.trials(), pd.DataFrame(scores), pd.DataFrame(curves),
+                     pd.DataFrame(sweep), pd.DataFrame(budgets), pd.DataFrame(tails), code={"td3/seed_0": "abc"})
+
+
+def references(hover_on_station: float | None) -> pd.DataFrame:
+    """The controllers as `reference_scores` gives them: hover_oracle and position_oracle average
+    about 18 from the evaluation starts; hover_oracle holds `hover_on_station` once on station."""
+    rows = []
+    for policy, average, on in (("hover_oracle", 18.4, hover_on_station), ("position_oracle", 18.3, 21.0),
+                                ("static", -30.0, None)):
+        rows += [{"policy": policy, "scenario": s, "episodes": 10, "reward": 0.5, "r_fair": average,
+                  ON_STATION: math.nan if on is None else on, ARRIVED: 0 if on is None else 10}
+                 for s in EVAL_SCENARIOS]
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(autouse=True)
+def few_bootstrap_replications(monkeypatch):
+    """The intervals here only need to be narrow around the hand-made scores."""
+    monkeypatch.setattr(stats, "REPS", 200)
+
+
+def near_row(claims: pd.DataFrame) -> dict:
+    return claims[claims["claim"].str.startswith("TD3 evaluates near")].iloc[0].to_dict()
+
+
+def test_episode_means_count_the_episodes_on_station():
+    frame = pd.DataFrame({"scenario": ["eval-a"] * 3, "episode": [0, 1, 2], "wind": "paper",
+                          "r_fair": [10.0, 14.0, 18.0], ON_STATION: [np.nan, 20.0, 22.0],
+                          "arrival_step": [np.nan, 40.0, 60.0]})
+    means = episode_means(frame, ["scenario"]).iloc[0]
+    assert (means["episodes"], means[ARRIVED]) == (3, 2)
+    assert means["r_fair"] == 14.0 and means[ON_STATION] == 21.0 and means["arrival_step"] == 50.0
+
+
+def test_td3_near_22_is_judged_on_station_against_hover_oracle(tmp_path):
+    """TD3 at hover_oracle's on-station R_fair and PPO 6 below it hold the paper's claim, although
+    both average far below 22 over the episode (as every policy does here)."""
+    hover_on = 22.3
+    td3_target, ppo_target = on_station_targets(hover_on)
+    assert (td3_target, ppo_target) == (hover_on, hover_on - (PAPER["td3_r_fair"] - PAPER["ppo_r_fair"]))
+    data = study_data(tmp_path, on_station={"td3": td3_target, "ppo": ppo_target},
+                      average={"td3": 18.0, "ppo": 14.0})
+    refs = references(hover_on)
+    aggregates = aggregate_table(data)
+    assert set(aggregates["metric"]) == {"r_fair", ON_STATION}
+    assert aggregate(aggregates, "td3", ON_STATION)["iqm"] == pytest.approx(td3_target)
+    assert aggregate(aggregates, "td3")["iqm"] == pytest.approx(18.0)
+    ttt = time_to_target(data.curves, np.array([17.0, 17.0]))
+    claims = paper_claims(data, ttt, aggregates, refs)
+    row = near_row(claims)
+    assert row["verdict"] == "holds", row
+    assert "on-station R_fair TD3 22.3" in row["measurement"] and "episode averages: TD3 18" in row["measurement"]
+    note = unreachable_note(data, aggregates, refs)
+    assert note.startswith("No policy here, learned or hand-made, reaches the paper's 22 as an episode average")
+    assert "hover_oracle's 18.4" in note and "hover_oracle holds 22.3 once on station" in note
+
+    # TD3 on station two below hovering: the claim does not hold, whatever its episode average.
+    short = study_data(tmp_path, on_station={"td3": hover_on - 2, "ppo": ppo_target},
+                       average={"td3": 18.0, "ppo": 14.0})
+    short_claims = paper_claims(short, ttt, aggregate_table(short), refs)
+    assert near_row(short_claims)["verdict"] == "does not hold"
+    # A TD3 that never comes on station does not hold it either; said so.
+    never = study_data(tmp_path, on_station={"td3": None, "ppo": ppo_target}, average={"td3": 18.0, "ppo": 14.0})
+    never_aggregates = aggregate_table(never)
+    assert aggregate(never_aggregates, "td3", ON_STATION)["seeds"] == 0
+    never_row = near_row(paper_claims(never, ttt, never_aggregates, refs))
+    assert never_row["verdict"] == "does not hold" and "never on station" in never_row["measurement"]
+    # Where hover_oracle itself never comes on station (too short episodes), nothing is judged.
+    unjudged = near_row(paper_claims(data, ttt, aggregates, references(None)))
+    assert unjudged["verdict"] == "not judged (hover_oracle never on station)"
+
+
+def test_report_md_states_the_studys_facts_not_the_report_machines(tmp_path):
+    data = study_data(tmp_path, on_station={"td3": 22.3, "ppo": 16.3}, average={"td3": 18.0, "ppo": 14.0})
+    refs = references(22.3)
+    aggregates = aggregate_table(data)
+    ttt = time_to_target(data.curves, np.array([17.0, 17.0]))
+    claims = paper_claims(data, ttt, aggregates, refs)
+    text = render(data, aggregates=aggregates, pairs=comparisons(data), ttt=ttt, claims=claims,
+                  unreachable=unreachable_note(data, aggregates, refs), references=refs,
+                  targets={"eval-a": 17.0, "eval-b": 17.0}, cost=pd.DataFrame([{"arm": "td3"}]),
+                  episodes=10, files=["scores.csv"])
+    assert "Trials ran on Test CPU, 8 cores" in text and "3 trials at a time, 1 CPU and 1 torch thread each" in text
+    assert "two trials at a time" not in text and "$" not in text
+    assert "within the hotspot's radius (50 m" in text  # the on-station rule, with the study's radius
+    assert "| td3 | 5 |" in text and "| 22.3 [" in text  # the on-station IQM beside the episode average
+    assert "| hover_oracle | 18.4 | 18.4 | 18.4 | 22.3 | 22.3 | 22.3 | 20/20 |" in text
+    assert "Every arm trains 960 episodes" not in text and "Every arm trains 4 episodes" in text
+
+
+def test_concurrency_is_each_drivers(tmp_path):
+    data = study_data(tmp_path, on_station={"td3": 22.0, "ppo": 16.0}, average={"td3": 18.0, "ppo": 14.0})
+    assert concurrency_text(data) == "3 trials at a time"
+    data.engine = DRIVERS.with_driver("paperish-2", 1, 1, "Test CPU, 8 cores")
+    assert concurrency_text(data) == "3, then 1 trials at a time (its drivers in turn)"
+    data.engine = EngineRecord(experiments=("old",)).with_driver("new", 2, 1, "Test CPU, 8 cores")
+    assert concurrency_text(data) == "2 trials at a time (1 earlier driver not recorded)"
+    data.engine = EngineRecord(experiments=("old",))
+    assert concurrency_text(data) == "trials at once not recorded"

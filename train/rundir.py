@@ -453,23 +453,26 @@ class RunDir:
     def model_file(self, manifest: dict[str, Any] | None = None) -> tuple[Path, str]:
         """The model a user of this run gets (final model, else the latest valid checkpoint's),
         verified against the manifest; returns (path, sha256)."""
-        path, digest, _ = self._chosen_model(self.manifest() if manifest is None else manifest)
-        return path, digest
-
-    def _chosen_model(self, manifest: dict[str, Any]) -> tuple[Path, str, int | None]:
-        """`model_file`'s (path, sha256) with the training episodes of the checkpoint it comes
-        from (None: the final model of a finished run)."""
+        manifest = self.manifest() if manifest is None else manifest
         final = manifest.get("final_model")
         if manifest.get("finished") and final:
             path = self.path / final["file"]
             if not path.is_file() or sha256(path) != final["sha256"]:
                 raise CheckpointError(f"{path}: missing or corrupted (checksum differs from the manifest)")
-            return path, final["sha256"], None
+            return path, final["sha256"]
         entry = self.latest_valid_checkpoint(manifest)
         checkpoint = self.checkpoint(entry["name"])
+        return checkpoint.model_file, entry["files"][checkpoint.model_file.name]
+
+    def _model_episodes(self, manifest: dict[str, Any], path: Path) -> int | None:
+        """The training episodes behind the model `model_file` chose from `manifest` (None: the
+        final model of a finished run, whose episodes are the run's progress)."""
+        final = manifest.get("final_model")
+        if manifest.get("finished") and final and path == self.path / final["file"]:
+            return None
+        entry = next(e for e in manifest.get("checkpoints", []) if e["name"] == path.parent.name)
         episodes = entry.get("episodes")
-        episodes = episodes if isinstance(episodes, int) else int(entry["name"].removeprefix("ckpt_"))
-        return checkpoint.model_file, entry["files"][checkpoint.model_file.name], episodes
+        return episodes if isinstance(episodes, int) else int(entry["name"].removeprefix("ckpt_"))
 
     def read_model(self) -> ModelCopy:
         """The model a user of this run gets (as `model_file`), read whole into memory and
@@ -486,7 +489,7 @@ class RunDir:
             raw = self._manifest_bytes()
             try:
                 manifest = self._parse_manifest(raw)
-                path, digest, episodes = self._chosen_model(manifest)
+                path, digest = self.model_file(manifest)
                 data = path.read_bytes()
             except FileNotFoundError as err:
                 problem = CheckpointError(f"{err.filename}: missing")
@@ -494,6 +497,7 @@ class RunDir:
                 problem = err
             else:
                 if hashlib.sha256(data).hexdigest() == digest:
+                    episodes = self._model_episodes(manifest, path)
                     if episodes is None:
                         return ModelCopy(path, data, digest, int(manifest.get("progress", {}).get("episodes", 0)),
                                          finished=True)

@@ -24,9 +24,13 @@ from uav_marl.study.collect import (
     episode_means,
     time_to_target,
 )
+from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.markdown import concurrency_text, render
 from uav_marl.study.spec import spec_from_dict
-from uav_marl.study.studydir import EngineRecord, StudyDir
+from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
+from uav_marl.train.config import make_train_config
+from uav_marl.train.rundir import RunDir
+from uav_marl.train.runner import Trainer
 
 SEEDS = (0, 1, 2, 3, 4)
 SPEC = {"name": "paperish", "train_preset": "smoke", "seeds": list(SEEDS),
@@ -155,3 +159,19 @@ def test_concurrency_is_each_drivers(tmp_path):
     assert concurrency_text(data) == "2 trials at a time (1 earlier driver not recorded)"
     data.engine = EngineRecord(experiments=("old",))
     assert concurrency_text(data) == "trials at once not recorded"
+
+
+def test_a_final_evaluation_cached_without_on_station_figures_is_redone(tmp_path):
+    """A trial evaluated before episodes carried the on-station metrics gets them at its next
+    report: the cache is recomputed, to the same numbers (the evaluation is deterministic)."""
+    run = RunDir(Trainer(make_train_config("smoke"), tmp_path / "run").train())
+    info = final_evaluation(run.path, episodes=1, sweep_episodes=1)
+    final = FinalEvalDir.of(run)
+    episodes = pd.read_csv(final.episodes_file)
+    assert {ON_STATION, "arrival_step"} <= set(episodes.columns)
+    final.episodes_file.write_text(episodes.drop(columns=[ON_STATION, "arrival_step"]).to_csv(index=False))
+    again = final_evaluation(run.path, episodes=1, sweep_episodes=1)
+    pd.testing.assert_frame_equal(pd.read_csv(final.episodes_file), episodes)
+    assert {k: v for k, v in again.items() if k != "evaluation_seconds"} == \
+        {k: v for k, v in info.items() if k != "evaluation_seconds"}
+    assert final_evaluation(run.path, episodes=1, sweep_episodes=1) == again  # now it is the cache

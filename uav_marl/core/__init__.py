@@ -10,6 +10,7 @@ from uav_marl.core.geometry import ACTION_MAPPINGS, ActionMapping, action_to_mov
 from uav_marl.core.mobility import WIND_COUPLINGS, UAVKinematics
 from uav_marl.core.pathloss import PATHLOSS_MODELS, PathLossModel
 from uav_marl.core.reward import REWARD_KINDS, team_reward
+from uav_marl.core.streams import SEEDINGS, Stream
 from uav_marl.core.wind import WIND_COMPONENTS, WindComponent, WindProfile, sample_wind, wind_profile
 from uav_marl.core.world import STREAMS, Upcoming, World, WorldStep
 
@@ -19,11 +20,13 @@ __all__ = [
     "LOS_MODES",
     "PATHLOSS_MODELS",
     "REWARD_KINDS",
+    "SEEDINGS",
     "STREAMS",
     "WIND_COMPONENTS",
     "WIND_COUPLINGS",
     "ActionMapping",
     "PathLossModel",
+    "Stream",
     "UAVKinematics",
     "Upcoming",
     "WindComponent",

@@ -11,6 +11,7 @@ import numpy as np
 
 from uav_marl.core.arrays import axis_mean
 from uav_marl.core.geometry import norm2d
+from uav_marl.core.streams import RandomSource
 
 _TINY = 1e-12
 _MIN_RESULTANT = 1e-6
@@ -18,7 +19,7 @@ _MIN_RESULTANT = 1e-6
 
 
 def aoa_statistics(uav_positions: np.ndarray, ue_positions: np.ndarray, noise_std_rad: float,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                   rng: RandomSource | None) -> tuple[np.ndarray, np.ndarray]:
     """Circular mean direction and spread of the azimuths of each UAV's own UEs.
 
     A UE straight below the UAV has no azimuth; it enters the mean as a zero vector, which is
@@ -28,7 +29,7 @@ def aoa_statistics(uav_positions: np.ndarray, ue_positions: np.ndarray, noise_st
         uav_positions: (B, D, 2).
         ue_positions: (B, D, N, 2), hotspot d served by UAV d.
         noise_std_rad: std of Gaussian noise added to each measured azimuth (0: exact).
-        rng: generator for the measurement noise.
+        rng: generator or `Stream` for the measurement noise (unused, and may be None, without noise).
 
     Returns:
         direction (B, D, 2): cos and sin of the circular mean, both 0 when R = 0;

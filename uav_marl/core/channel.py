@@ -13,6 +13,7 @@ import numpy as np
 
 from uav_marl.config import EnvConfig, Registry
 from uav_marl.core.pathloss import PathLossModel
+from uav_marl.core.streams import RandomSource, as_stream
 
 _DB = math.log(10.0) / 10.0
 
@@ -22,13 +23,14 @@ def db_to_linear(db: np.ndarray | float) -> np.ndarray | float:
     return np.exp(db * _DB)
 
 
-def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: RandomSource,
+                      world_axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Unit-mean fast-fading power gains |h|^2 for both link states from one set of draws.
 
     h = a + b g with g ~ CN(0, 1): Rician with K = a^2 / b^2 (LoS), Rayleigh (a = 0, b = 1,
     NLoS). With |g|^2 = E ~ Exp(1) and phase phi ~ U(0, 2 pi), |h|^2 = a^2 + b^2 E +
     2 a b sqrt(E) cos(phi). Both come from one block of uniforms (E by inversion, E = -ln(1 - u)),
-    the cheapest draw numpy offers.
+    the cheapest draw numpy offers. A `Stream` draws the worlds on `world_axis` of `shape`.
 
     Returns:
         (rayleigh, rician - rayleigh), float32 arrays of `shape`: a link in LoS gets their sum,
@@ -38,7 +40,7 @@ def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: np.random.Genera
     f32 = np.float32
     a2 = f32(k / (k + 1.0))
     # In place: at large batches fresh temporaries cost more (page faults) than the arithmetic.
-    energy, excess = rng.random((2, *shape), dtype=f32)
+    energy, excess = as_stream(rng).random((2, *shape), dtype=f32, axis=world_axis + 1)
     np.subtract(f32(1.0), energy, out=energy)
     np.log(energy, out=energy)
     np.negative(energy, out=energy)
@@ -52,7 +54,7 @@ def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: np.random.Genera
     return energy, excess
 
 
-def rician_power_gains(los: np.ndarray, k_db: float, n_prb: int, rng: np.random.Generator) -> np.ndarray:
+def rician_power_gains(los: np.ndarray, k_db: float, n_prb: int, rng: RandomSource) -> np.ndarray:
     """Fast-fading power gains per PRB, float32, shape los.shape + (n_prb,): Rician where `los`
     is True, Rayleigh elsewhere (see `fading_gain_pairs`)."""
     rayleigh, rician_excess = fading_gain_pairs((*los.shape, n_prb), k_db, rng)
@@ -66,21 +68,31 @@ class FadingBlocks:
     overhead, so the draws and transforms of up to `max_steps` steps (and `max_gains` gains)
     are made in one go; each step then only selects the state of its links. The gains are
     independent over steps and links exactly as per-step draws would be. Blocks stop at the
-    episode's end (reset plus `steps` steps), so no draw is wasted.
+    episode's end (reset plus `steps` steps), so no draw is wasted. Drawn per world (a per-world
+    `Stream`), each world's blocks are those of a single world's sampler.
     """
 
-    def __init__(self, link_shape: tuple[int, ...], steps: int, k_db: float, n_prb: int, max_steps: int = 32,
-                 max_gains: int = 2**20) -> None:
+    MAX_STEPS = 32
+    """Steps per block at most (by default)."""
+    MAX_GAINS = 2**20
+    """Gains per block at most (by default), unless one step has more."""
+
+    def __init__(self, link_shape: tuple[int, ...], steps: int, k_db: float, n_prb: int, max_steps: int = MAX_STEPS,
+                 max_gains: int = MAX_GAINS) -> None:
         self.shape = (*link_shape, n_prb)
         self.calls_per_episode = steps + 1
         self.k_db = k_db
         self.block_steps = max(1, min(max_steps, max_gains // math.prod(self.shape)))
+        """Steps per block when one generator draws for every world."""
+        self.world_block_steps = max(1, min(max_steps, max_gains // math.prod(self.shape[1:])))
+        """Steps per block when each world draws from its own generator (those of one world)."""
         self.reset()
 
     @staticmethod
     def memory_bytes(links: int, steps: int, n_prb: int) -> int:
-        """Bound on the memory the sampler holds (a few float32 arrays of at most 2^20 gains)."""
-        return 4 * 2**20 * 4
+        """About the memory the sampler holds: a few float32 arrays of a block's gains (at most
+        `MAX_GAINS`, or `MAX_STEPS` steps of `links` links; beyond, the per-step arrays dominate)."""
+        return 4 * 4 * min(FadingBlocks.MAX_GAINS, FadingBlocks.MAX_STEPS * links * n_prb)
 
     def reset(self) -> None:
         """Start the episode with an empty block."""
@@ -88,19 +100,22 @@ class FadingBlocks:
         self.next = 0
         self.drawn = 0
 
-    def start_episode(self, rng: np.random.Generator) -> None:
+    def start_episode(self, rng: RandomSource) -> None:
         """The fading-sampler interface: an empty block (the draws happen step by step)."""
         self.reset()
 
-    def step_gains(self, los: np.ndarray, t: int, rng: np.random.Generator) -> np.ndarray:
+    def step_gains(self, los: np.ndarray, t: int, rng: RandomSource) -> np.ndarray:
         """The fading-sampler interface: `gains` of the next step."""
         return self.gains(los, rng)
 
-    def gains(self, los: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def gains(self, los: np.ndarray, rng: RandomSource) -> np.ndarray:
         """Power gains (link_shape + (n_prb,)) of the next step for links in state `los`."""
         if self.next == len(self.rayleigh):
-            size = min(self.block_steps, max(1, self.calls_per_episode - self.drawn))
-            self.rayleigh, self.rician_excess = fading_gain_pairs((size, *self.shape), self.k_db, rng)
+            stream = as_stream(rng)
+            worlds = self.shape[0]
+            block = self.block_steps if stream.worlds_per_draw(worlds) == worlds else self.world_block_steps
+            size = min(block, max(1, self.calls_per_episode - self.drawn))
+            self.rayleigh, self.rician_excess = fading_gain_pairs((size, *self.shape), self.k_db, stream, world_axis=1)
             self.next = 0
             self.drawn += size
         step = self.next
@@ -119,14 +134,14 @@ class FadingTrace:
     share a row and, with rows >= episode length, no link repeats a row within an episode.
     This is the fading-trace technique of system-level simulators; it replaces ~2 draws per
     gain per step by one gather. Each state's rows are followed by a copy of its first
-    steps + 1 rows, so that the lookup needs no modulo.
+    steps + 1 rows, so that the lookup needs no modulo. Drawn per world (a per-world `Stream`),
+    each world has the trace of a single world's sampler, and the tables are stacked.
     """
 
     def __init__(self, link_shape: tuple[int, ...], steps: int, k_db: float, n_prb: int,
-                 rng: np.random.Generator | None = None) -> None:
+                 rng: RandomSource | None = None) -> None:
         self.link_shape, self.steps, self.k_db, self.n_prb = link_shape, steps, k_db, n_prb
-        self.rows = max(math.prod(link_shape), steps + 1)
-        self.stride = self.rows + steps + 1
+        self.rows, self.stride = self.layout(link_shape[0])
         self.table: np.ndarray | None = None
         self.offsets: np.ndarray | None = None
         if rng is not None:
@@ -137,20 +152,34 @@ class FadingTrace:
         """Memory of the trace table (two states, rows plus the wrap-around copy, float32)."""
         return 2 * (max(links, steps + 1) + steps + 1) * n_prb * 4
 
-    def start_episode(self, rng: np.random.Generator) -> None:
+    def layout(self, worlds: int) -> tuple[int, int]:
+        """(rows, stride) of one trace for `worlds` worlds: rows per state, and rows plus the copy."""
+        rows = max(worlds * math.prod(self.link_shape[1:]), self.steps + 1)
+        return rows, rows + self.steps + 1
+
+    def start_episode(self, rng: RandomSource) -> None:
         """Draw the episode's trace and each link's offset into it."""
-        steps, n_links = self.steps, math.prod(self.link_shape)
+        stream = as_stream(rng)
+        self.rows, self.stride = self.layout(stream.worlds_per_draw(self.link_shape[0]))
+        self.table, self.offsets = stream.draw(self._draw_trace, self.link_shape[0])
+
+    def _draw_trace(self, rng: np.random.Generator, worlds: slice) -> tuple[np.ndarray, np.ndarray]:
+        """The trace table (2 stride, n_prb) of `worlds` and their links' offsets, counted from the
+        start of the stacked tables."""
+        steps, n_worlds = self.steps, worlds.stop - worlds.start
         states = np.zeros((2, self.rows), dtype=bool)
         states[1] = True  # first Rayleigh (NLoS), then Rician (LoS): the LoS flag selects the half
         table = rician_power_gains(states, self.k_db, self.n_prb, rng)
-        self.table = np.concatenate((table, table[:, :steps + 1]), axis=1).reshape(2 * self.stride, self.n_prb)
-        self.offsets = rng.permutation(self.rows)[:n_links].reshape(self.link_shape)
+        table = np.concatenate((table, table[:, :steps + 1]), axis=1).reshape(2 * self.stride, self.n_prb)
+        shape = (n_worlds, *self.link_shape[1:])
+        offsets = rng.permutation(self.rows)[:math.prod(shape)].reshape(shape)
+        return table, offsets + worlds.start // n_worlds * 2 * self.stride
 
     def gains(self, los: np.ndarray, t: int) -> np.ndarray:
         """Power gains (link_shape + (n_prb,)) at step `t` (0 to steps) for links in state `los`."""
         return self.table[(self.offsets + t) + self.stride * los]
 
-    def step_gains(self, los: np.ndarray, t: int, rng: np.random.Generator) -> np.ndarray:
+    def step_gains(self, los: np.ndarray, t: int, rng: RandomSource) -> np.ndarray:
         """The fading-sampler interface: `gains` at step `t` (the trace draws nothing per step)."""
         return self.gains(los, t)
 
@@ -158,7 +187,8 @@ class FadingTrace:
 FADING_SAMPLERS: Registry[type] = Registry("channel.fading_sampler")
 """Fast-fading samplers by the name of ``channel.fading_sampler``: classes built as
 ``(link_shape, steps, k_db, n_prb)`` with ``start_episode(rng)``, ``step_gains(los, t, rng)`` and a
-static ``memory_bytes(links, steps, n_prb)``."""
+static ``memory_bytes(links, steps, n_prb)``; `rng` is the fading `Stream` (`uav_marl.core.streams`),
+whose worlds lie on the first axis of link_shape."""
 FADING_SAMPLERS.register("iid", FadingBlocks)
 FADING_SAMPLERS.register("trace", FadingTrace)
 
@@ -171,8 +201,9 @@ class LoSMode:
     A mode that mixes the states (such as 'expected') overrides `link_power`.
     """
 
-    def start_episode(self, link_shape: tuple[int, ...], rng: np.random.Generator | None) -> None:
-        """Draw the episode's LoS randomness (nothing by default)."""
+    def start_episode(self, link_shape: tuple[int, ...], rng: RandomSource | None) -> None:
+        """Draw the episode's LoS randomness (nothing by default) from the LoS `Stream` (the
+        worlds on the first axis of `link_shape`)."""
 
     def state(self, channel: Channel, d2d: np.ndarray) -> np.ndarray:
         """The LoS state (bool, link shape) of links with 2-D distances `d2d`."""
@@ -193,7 +224,7 @@ LOS_MODES: Registry[type[LoSMode]] = Registry("channel.los", base=LoSMode)
 class ConsistentLoS(LoSMode):
     """Spatially consistent: one uniform u per link per episode; LoS while u < P_LoS(d_2D)."""
 
-    def start_episode(self, link_shape: tuple[int, ...], rng: np.random.Generator | None) -> None:
+    def start_episode(self, link_shape: tuple[int, ...], rng: RandomSource | None) -> None:
         self.draw = rng.random(link_shape)
 
     def state(self, channel: Channel, d2d: np.ndarray) -> np.ndarray:
@@ -268,8 +299,8 @@ class Channel:
             for name in ("los_draw", "trace", "blocks"):
                 self.__dict__.pop(name, None)
 
-    def reset(self, rng_los: np.random.Generator | None, rng_shadow: np.random.Generator | None,
-              rng_fading: np.random.Generator | None) -> None:
+    def reset(self, rng_los: RandomSource | None, rng_shadow: RandomSource | None,
+              rng_fading: RandomSource | None) -> None:
         """Draw the episode's LoS randomness, initial shadowing and (if the sampler draws them) fading."""
         self.los_mode.start_episode(self.link_shape, rng_los)
         self.shadow = rng_shadow.standard_normal(self.link_shape) if self.config.shadowing else None
@@ -277,7 +308,7 @@ class Channel:
             self.sampler.start_episode(rng_fading)
         self.los = None
 
-    def advance_shadowing(self, rng_shadow: np.random.Generator) -> None:
+    def advance_shadowing(self, rng_shadow: RandomSource) -> None:
         """One step of the unit-variance AR(1) shadowing process along the UE's motion.
 
         The step's correlation is that of the link's current state (LoS or NLoS).
@@ -303,7 +334,7 @@ class Channel:
         self.los, power = self.los_mode.link_power(self, d2d, los_pl, nlos_pl)
         return power
 
-    def fading(self, t: int, rng_fading: np.random.Generator) -> np.ndarray | None:
+    def fading(self, t: int, rng_fading: RandomSource) -> np.ndarray | None:
         """Fast-fading power gains (links + (n_prb,)) for the current LoS state, or None if off."""
         if self.sampler is None:
             return None

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uav_marl.config import Registry, WorldConfig
+from uav_marl.core.streams import RandomSource
 
 
 def clip(x: np.ndarray, low: np.ndarray | float, high: np.ndarray | float) -> np.ndarray:
@@ -164,8 +165,9 @@ def reflect(positions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndar
     return np.where(odd, high - frac * span, low + frac * span)
 
 
-def sample_disc(rng: np.random.Generator, shape: tuple[int, ...], radius: float) -> np.ndarray:
-    """Points uniform in a disc of `radius` around the origin, array shape + (2,)."""
+def sample_disc(rng: RandomSource, shape: tuple[int, ...], radius: float) -> np.ndarray:
+    """Points uniform in a disc of `radius` around the origin, array shape + (2,) (a `Stream`'s
+    worlds on axis 0)."""
     r = radius * np.sqrt(rng.random(shape))
     theta = 2.0 * np.pi * rng.random(shape)
     return np.stack((r * np.cos(theta), r * np.sin(theta)), axis=-1)

@@ -9,6 +9,7 @@ import numpy as np
 
 from uav_marl.config import EnvConfig, HotspotConfig, Registry, UAVConfig, WorldConfig
 from uav_marl.core.geometry import area_bounds, clip, reflect, sample_disc, unit_vector
+from uav_marl.core.streams import RandomSource
 
 
 def hotspot_tracks(hotspots: HotspotConfig, world: WorldConfig, steps: int) -> np.ndarray:
@@ -26,14 +27,14 @@ def hotspot_tracks(hotspots: HotspotConfig, world: WorldConfig, steps: int) -> n
     return np.where(high > low, folded, start[None])
 
 
-def sample_ue_offsets(config: EnvConfig, batch: int, rng: np.random.Generator) -> np.ndarray:
+def sample_ue_offsets(config: EnvConfig, batch: int, rng: RandomSource) -> np.ndarray:
     """Per-episode UE offsets from their hotspot centre, uniform in the disc, (B, H, N, 2)."""
     shape = (batch, config.n_uavs, config.hotspots.ues_per_hotspot)
     return sample_disc(rng, shape, config.hotspots.radius)
 
 
 def ue_positions(centres: np.ndarray, offsets: np.ndarray, jitter_std: float,
-                 rng: np.random.Generator, world: WorldConfig) -> np.ndarray:
+                 rng: RandomSource, world: WorldConfig) -> np.ndarray:
     """UE positions (B, H, N, 2): rigid group motion plus optional i.i.d. jitter, kept in the area."""
     positions = centres[None, :, None, :] + offsets
     if jitter_std > 0.0:
@@ -79,8 +80,9 @@ class UAVKinematics:
     def bind(self) -> None:
         """Derive the coupling's constants from ``self.uavs`` and ``self.dt`` (none by default)."""
 
-    def reset(self, n_worlds: int, n_uavs: int, rng: np.random.Generator) -> None:
-        """Start an episode (a coupling with state draws it here from the scenario generator)."""
+    def reset(self, n_worlds: int, n_uavs: int, rng: RandomSource) -> None:
+        """Start an episode (a coupling with state draws it here from the scenario `Stream`, the
+        worlds on axis 0)."""
 
     def step(self, positions: np.ndarray, moves: np.ndarray, wind: np.ndarray) -> np.ndarray:
         """New positions (B, D, 2) from positions (B, D, 2), moves (B, D, 2) and wind (B, 2)."""
@@ -132,7 +134,7 @@ class DragCoupling(UAVKinematics):
         self.lag = tau * -math.expm1(-self.dt / tau)
         """Distance (per m/s of velocity excess) the excess carries the UAV in one step."""
 
-    def reset(self, n_worlds: int, n_uavs: int, rng: np.random.Generator) -> None:
+    def reset(self, n_worlds: int, n_uavs: int, rng: RandomSource) -> None:
         """Draw the initial ground velocity: ``uavs.initial_speed`` along a uniform heading."""
         heading = rng.uniform(0.0, 2.0 * np.pi, size=(n_worlds, n_uavs))
         self.velocity = self.uavs.initial_speed * unit_vector(heading)

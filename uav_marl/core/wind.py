@@ -18,6 +18,7 @@ import numpy as np
 from uav_marl.config import Registry, WindConfig
 from uav_marl.config.fields import switches
 from uav_marl.core.geometry import unit_vector
+from uav_marl.core.streams import RandomSource, as_stream
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,8 @@ class WindComponent:
     components.
 
     Components sample in registration order, so one registered later leaves the draws of the
-    built-in ones unchanged.
+    built-in ones unchanged. With worlds seeded per world (`uav_marl.core.streams`), `sample` is
+    called once per world, with that world's generator, a batch of 1 and its mean direction.
     """
 
     sample: Callable[[WindConfig, np.ndarray, int, np.random.Generator, np.ndarray], np.ndarray]
@@ -150,7 +152,7 @@ WIND_COMPONENTS.register("gust", WindComponent(_gust, switch="gust"))
 WIND_COMPONENTS.register("turbulence", WindComponent(_turbulence, switch="turbulence"))
 
 
-def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Generator,
+def sample_wind(config: WindConfig, steps: int, batch: int, rng: RandomSource,
                 direction_deg: float | None = None) -> WindProfile:
     """Sample an episode of wind for `batch` independent worlds.
 
@@ -158,7 +160,8 @@ def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Gener
         config: wind settings.
         steps: number of steps (rows).
         batch: number of worlds.
-        rng: generator for the direction (when not fixed) and the random components that are on.
+        rng: generator or `Stream` for the direction (when not fixed) and the random components
+            that are on.
         direction_deg: fixed mean direction; None uses ``config.direction_deg`` and, when that
             is None too, draws one uniformly per world.
     """
@@ -167,8 +170,14 @@ def sample_wind(config: WindConfig, steps: int, batch: int, rng: np.random.Gener
                  else np.full(batch, np.deg2rad(fixed)))
     t = np.arange(steps, dtype=np.float64)[:, None, None]
     mean_dir = unit_vector(direction)[None]  # (1, batch, 2)
-    components = {name: component.sample(config, t, batch, rng, mean_dir) if getattr(config, component.switch)
-                  else np.zeros((steps, batch, 2)) for name, component in WIND_COMPONENTS.items()}
+    stream = as_stream(rng)
+
+    def sampled(component: WindComponent) -> np.ndarray:
+        return stream.draw(lambda generator, worlds: component.sample(
+            config, t, worlds.stop - worlds.start, generator, mean_dir[:, worlds]), batch, axis=1)
+
+    components = {name: sampled(component) if getattr(config, component.switch) else np.zeros((steps, batch, 2))
+                  for name, component in WIND_COMPONENTS.items()}
     return WindProfile(components, direction)
 
 

@@ -4,9 +4,12 @@ Every face of the package (the PettingZoo env, the centralized gymnasium env and
 vector env) is a thin layer over `World`; the formulas live in the modules it composes.
 
 Randomness: `reset(seed)` derives one generator per concern (scenario, wind, LoS, shadowing,
-fading, AoA noise, UE jitter) from ``SeedSequence(seed)``. The same seed gives the same episode
-bit for bit, and switching one random part off leaves the draws of the others unchanged, so
-ablations compare like with like. A reset without a seed continues the generators.
+fading, AoA noise, UE jitter) from ``SeedSequence(seed)``, each held as a `Stream`
+(`uav_marl.core.streams`). The same seed gives the same episode bit for bit, and switching one
+random part off leaves the draws of the others unchanged, so ablations compare like with like. A
+reset without a seed continues the generators. With ``seeding="per_world"`` every world has its
+own generators (world b's from ``SeedSequence(seed + b)``) and is, bit for bit, a single World
+reset with seed + b.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from uav_marl.core.radio import (
 )
 from uav_marl.core.reward import REWARD_KINDS
 from uav_marl.core.state import global_state
+from uav_marl.core.streams import SEEDINGS, Seeding, Stream, world_streams
 from uav_marl.core.wind import WIND_COMPONENTS, sample_wind
 
 STREAMS = ("scenario", "wind", "los", "shadowing", "fading", "measurement", "jitter")
@@ -111,24 +115,27 @@ MEMORY_LIMIT_BYTES = 4 * 2**30
 """The largest working set `World` accepts; beyond it construction fails, not a later step."""
 
 
-def memory_estimate(config: EnvConfig, batch_size: int) -> int:
-    """About how many bytes `World(config, batch_size)` holds.
+def memory_estimate(config: EnvConfig, batch_size: int, seeding: Seeding = "batch") -> int:
+    """About how many bytes `World(config, batch_size, seeding)` holds.
 
     The per-episode wind (one array of steps x B x 2 per registered wind component, and their sum)
-    and the per-step fading arrays (a few of B x H x N x D x K float32) dominate.
+    and the per-step fading arrays (a few of B x H x N x D x K float32) dominate. Seeded per world,
+    the fading sampler holds what B single worlds' samplers hold.
     """
     links = batch_size * config.n_ues * config.n_uavs
     episode = (len(WIND_COMPONENTS) + 1) * config.episode.max_steps * batch_size * 2 * 8
     per_step = 6 * links * 8 + (4 * links * config.channel.n_prb * 4 if config.channel.fading else 0)
     steps = config.episode.max_steps
     sampler = FADING_SAMPLERS[config.channel.fading_sampler]
-    fading = sampler.memory_bytes(links, steps, config.channel.n_prb) if config.channel.fading else 0
+    samplers = batch_size if seeding == "per_world" else 1
+    fading = (samplers * sampler.memory_bytes(links // samplers, steps, config.channel.n_prb)
+              if config.channel.fading else 0)
     return episode + per_step + fading
 
 
-def check_memory(config: EnvConfig, batch_size: int) -> None:
+def check_memory(config: EnvConfig, batch_size: int, seeding: Seeding = "batch") -> None:
     """Refuse, with the numbers, a configuration whose `memory_estimate` is above MEMORY_LIMIT_BYTES."""
-    total = memory_estimate(config, batch_size)
+    total = memory_estimate(config, batch_size, seeding)
     if total > MEMORY_LIMIT_BYTES:
         raise ConfigError(f"World: about {total / 2**30:.1f} GiB for batch_size={batch_size}, "
                          f"episode.max_steps={config.episode.max_steps}, {config.n_ues} UEs x {config.n_uavs} UAVs "
@@ -142,16 +149,22 @@ class World:
     Args:
         config: the environment configuration (default: the paper's).
         batch_size: number of worlds B.
+        seeding: ``"batch"``, one generator per concern draws for all B worlds at once, or
+            ``"per_world"``, each world draws from its own generators, world b being a single World
+            reset with seed + b (see `reset` and `uav_marl.core.streams`).
     """
 
-    def __init__(self, config: EnvConfig | None = None, batch_size: int = 1) -> None:
+    def __init__(self, config: EnvConfig | None = None, batch_size: int = 1, seeding: Seeding = "batch") -> None:
         if not is_integer(batch_size) or batch_size < 1:
             raise ValueError(f"batch_size: got {batch_size!r}; allowed: an integer >= 1")
+        if seeding not in SEEDINGS:
+            raise ValueError(f"seeding: got {seeding!r}; allowed: {', '.join(map(repr, SEEDINGS))}")
         batch_size = int(batch_size)
         self.config = config or EnvConfig()
         cfg = self.config
-        check_memory(cfg, batch_size)
+        check_memory(cfg, batch_size, seeding)
         self.batch_size = batch_size
+        self.seeding = seeding
         self.n_uavs = cfg.n_uavs
         self.max_steps = cfg.episode.max_steps
         self.low, self.high = area_bounds(cfg.world)
@@ -169,7 +182,8 @@ class World:
         self.link_weights = link_weights(self.n_uavs)
         self.aoa_noise_rad = math.radians(cfg.observation.aoa_noise_deg)
         self.dead_reckoning = cfg.observation.position_source == "dead_reckoning"
-        self.rng: dict[str, np.random.Generator] | None = None
+        self.rng: dict[str, Stream] | None = None
+        """The `Stream` of each concern of `STREAMS` (None before the first reset)."""
         self.t = 0
         self.started = False
 
@@ -179,6 +193,11 @@ class World:
         if "action_mapping" not in state:
             self.action_mapping = ACTION_MAPPINGS[self.config.uavs.action_mapping]
             self.reward_kind = REWARD_KINDS[self.config.reward.kind]
+        # One saved before the streams holds plain generators, each drawing for the whole batch.
+        if "seeding" not in state:
+            self.seeding = "batch"
+            if self.rng is not None:
+                self.rng = {name: Stream(generator) for name, generator in self.rng.items()}
 
     def start_positions(self, override: np.ndarray | None = None) -> np.ndarray:
         """UAV start positions (B, D, 2) for the configured start layout or an override."""
@@ -200,13 +219,15 @@ class World:
     def reset(self, seed: int | None = None, uav_positions: np.ndarray | None = None) -> WorldStep:
         """Start a new episode in every world.
 
+        Every world starts together (the worlds run in lockstep).
+
         Args:
-            seed: seeds all generators (None: continue them; fresh entropy on first use).
+            seed: seeds all generators (None: continue them; fresh entropy on first use). Seeded per
+                world, world b's generators are those of a single World reset with seed + b.
             uav_positions: optional start positions (D, 2) or (B, D, 2), overriding the layout.
         """
         if seed is not None or self.rng is None:
-            children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-            self.rng = {name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=False)}
+            self.rng = world_streams(STREAMS, self.seeding, self.batch_size, seed)
         cfg, rng = self.config, self.rng
         self.position = self.start_positions(uav_positions)
         self.estimate = self.position.copy()

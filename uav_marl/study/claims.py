@@ -9,6 +9,7 @@ on-station R_fair, against hover_oracle's.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 
@@ -198,23 +199,20 @@ def paper_budget() -> str:
 
 
 def paper_cost_estimate(data: StudyData) -> pd.DataFrame:
-    """Estimated wall-clock of one `paper`-preset trial per arm on the trials' machine, scaled from
-    the measured rates: gradient updates per second (TD3) or environment steps per second (PPO)."""
+    """Estimated wall-clock of one trial per arm at the `paper` preset's episode budget, on the trials'
+    machine: the arm's settings with the paper's episodes, scaled from the rate the arm's trials
+    measured in what its algorithm's cost grows with (`Algorithm.cost_basis`: gradient updates for
+    off-policy algorithms, environment steps otherwise)."""
     rows = []
+    paper_episodes = make_train_config(PAPER_PRESET).run.episodes
     for arm in data.arms:
         spent = data.budgets[data.budgets["arm"] == arm]
         arm_config = data.arm_config(arm)
-        paper = make_train_config(PAPER_PRESET, run__algo=arm_config.run.algo, run__mode=arm_config.run.mode)
-        transitions = paper.total_steps
-        if arm_config.run.algo == "td3":
-            per_second = (spent["gradient_steps"] / spent["wall_seconds"]).median()
-            utd = 1.0 if arm_config.run.mode == "centralized" else 1.0 / arm_config.env.n_uavs
-            hours = transitions * utd / per_second / 3600
-            basis = f"{per_second:.0f} gradient updates/s measured, {transitions * utd:.3g} updates"
-        else:
-            per_second = (spent["env_steps"] / spent["wall_seconds"]).median()
-            hours = transitions / per_second / 3600
-            basis = f"{per_second:.0f} env steps/s measured, {transitions:.3g} steps"
-        rows.append({"arm": arm, "paper episodes": paper.run.episodes, "estimated hours per trial": f"{hours:.1f}",
-                     "basis": basis})
+        at_paper_budget = dataclasses.replace(arm_config, run=dataclasses.replace(arm_config.run,
+                                                                                  episodes=paper_episodes))
+        cost = arm_config.algorithm.cost_basis(at_paper_budget)
+        per_second = (spent[cost.measured] / spent["wall_seconds"]).median()
+        hours = cost.planned / per_second / 3600
+        rows.append({"arm": arm, "paper episodes": paper_episodes, "estimated hours per trial": f"{hours:.1f}",
+                     "basis": f"{per_second:.0f} {cost.unit}/s measured, {cost.planned:.3g} {cost.unit}"})
     return pd.DataFrame(rows)

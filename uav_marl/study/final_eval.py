@@ -11,7 +11,6 @@ existed), is recomputed; the evaluation is deterministic, so the other numbers c
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -32,11 +31,8 @@ SWEEP_EPISODES = 3
 
 
 def gradient_steps(model: Any, config: TrainConfig) -> int:
-    """Gradient updates the model made (TD3: critic updates; PPO: minibatch updates)."""
-    if config.run.algo == "td3":
-        return int(model._n_updates)
-    rollout = config.ppo.n_steps * model.n_envs
-    return int(model._n_updates) * math.ceil(rollout / config.ppo.batch_size)
+    """Gradient updates the model made, as its algorithm counts them (`Algorithm.gradient_updates`)."""
+    return config.algorithm.gradient_updates(model, config)
 
 
 def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,

@@ -4,6 +4,7 @@ written; the algorithms' and the run's own checks are one-line errors (exit code
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import dataclasses
 import re
@@ -198,3 +199,32 @@ def test_the_runs_and_algorithms_checks_are_one_line_errors(case, tmp_path, caps
     assert not (tmp_path / "run").exists()
     with pytest.raises(ConfigError, match=re.escape(expected)):
         make_train_config("smoke", **overrides)
+
+
+def _compares_an_algorithm_name(tree: ast.AST, names: set[str]) -> list[int]:
+    """Lines of `tree` that compare something with a registered algorithm's name (==, !=, in, not in)."""
+    def is_name(node: ast.AST) -> bool:
+        if isinstance(node, ast.Constant):
+            return node.value in names
+        return isinstance(node, (ast.Tuple, ast.List, ast.Set)) and any(is_name(item) for item in node.elts)
+
+    return [node.lineno for node in ast.walk(tree) if isinstance(node, ast.Compare)
+            and any(isinstance(op, (ast.Eq, ast.NotEq, ast.In, ast.NotIn)) for op in node.ops)
+            and any(is_name(side) for side in [node.left, *node.comparators])]
+
+
+def test_no_module_outside_the_registry_compares_an_algorithm_name():
+    # The claims module is the one place that knows the paper's algorithm pair (PAPER_PAIR), by name.
+    allowed = {ROOT / "train" / "algorithms", ROOT / "uav_marl" / "study" / "claims.py"}
+    names = set(ALGORITHMS)
+    found = {}
+    for folder in ("uav_marl", "train", "wrappers"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if any(path == place or place in path.parents for place in allowed):
+                continue
+            lines = _compares_an_algorithm_name(ast.parse(path.read_text(), str(path)), names)
+            if lines:
+                found[str(path.relative_to(ROOT))] = lines
+    assert not found, f"algorithm names compared outside train/algorithms: {found}"
+    planted = ast.parse('if config.run.algo == "td3":\n    pass\nok = algo in ("ppo", "x")\n')
+    assert _compares_an_algorithm_name(planted, names) == [1, 3]

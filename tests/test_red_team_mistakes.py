@@ -261,6 +261,20 @@ def test_a_forged_replay_buffer_is_refused_and_never_unpickled(kind, smoke_run, 
     assert "allow_pickle" not in line and not marker.exists()
 
 
+def test_a_resume_refused_on_load_leaves_a_finished_run_as_it_was(smoke_run, tmp_path, capsys):
+    run = copy_run(smoke_run, tmp_path)
+    path = run / "checkpoints" / "ckpt_000000004" / "replay_buffer.npz"
+    path.write_bytes(forged("random", tmp_path / "payload_ran"))
+    manifest = json.loads((run / "manifest.json").read_text())
+    manifest["checkpoints"][-1]["files"]["replay_buffer.npz"] = sha256(path)
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    before = {name: (run / name).read_bytes() for name in ("manifest.json", "config.yaml")}
+    assert json.loads(before["manifest.json"])["finished"]
+    line = error_line(["train", "--resume", str(run), "--run.episodes", "6"], capsys)
+    assert "not a replay buffer this project wrote" in line
+    assert {name: (run / name).read_bytes() for name in before} == before  # still finished, still 4 episodes
+
+
 @pytest.mark.parametrize("weights", ["pickled-object", "random"])
 @pytest.mark.parametrize("model", ["final", "checkpoint"])
 def test_weights_torch_refuses_are_not_a_checkpoint_of_ours(weights, model, smoke_run, tmp_path, capsys):

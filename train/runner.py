@@ -119,6 +119,7 @@ class Trainer:
         self.command = command or " ".join(sys.argv)
         self.interrupted = False
         self.resume_overrides: dict[str, Any] = {}
+        self._resume_options: tuple[TrainConfig, bool] | None = None  # (config on disk, finished) until loaded
 
     @classmethod
     def resume(cls, run_dir: str | Path, overrides: Mapping[str, Any] | None = None) -> Trainer:
@@ -192,20 +193,27 @@ class Trainer:
             logger.info(f"{self.run_dir} has already finished; nothing to resume (give --run.episodes N "
                   f"above {done} to extend it)")
             return None
-        if wanted != on_disk:
-            self.manifest["config_sha256"] = config_digest(wanted)
-            if finished:
-                self.manifest["finished"] = False
-                self.manifest.pop("final_model", None)
-            run.write_manifest(self.manifest)  # first the digest, then the file: a crash between leaves either
-            run.write_config(wanted)
-            if extended:
-                logger.info(f"{self.run_dir}: run.episodes {on_disk.run.episodes} -> {wanted.run.episodes}")
         if extended:
             state["trainer"].pop("total_chunks", None)  # a stop rule's end no longer stands
         self._note_code_revision()
-        self.config = wanted
+        self.config, self._resume_options = wanted, (on_disk, finished)
         return entry, state
+
+    def _record_resume_options(self) -> None:
+        """Write the options a resume changed (config.yaml and its digest in the manifest), once its
+        checkpoint has loaded: a resume refused on load leaves the run as it was, a finished one finished."""
+        on_disk, finished = self._resume_options
+        wanted, run = self.config, self.run
+        if wanted == on_disk:
+            return
+        self.manifest["config_sha256"] = config_digest(wanted)
+        if finished:
+            self.manifest["finished"] = False
+            self.manifest.pop("final_model", None)
+        run.write_manifest(self.manifest)  # first the digest, then the file: a crash between leaves either
+        run.write_config(wanted)
+        if wanted.run.episodes != on_disk.run.episodes:
+            logger.info(f"{self.run_dir}: run.episodes {on_disk.run.episodes} -> {wanted.run.episodes}")
 
     def _note_code_revision(self) -> None:
         """Record (with the next checkpoint) and warn when this resume runs other code than the run so far."""
@@ -251,6 +259,7 @@ class Trainer:
             checkpoint = self.run.checkpoint(entry["name"])
             model = load_checkpoint(checkpoint, checkpoint_state, cfg, venv)
             state = checkpoint_state["trainer"]
+            self._record_resume_options()
         else:
             checkpoint = None
             self._start_fresh()

@@ -235,6 +235,9 @@ def summarize(episodes: pd.DataFrame, metrics: Sequence[str] = SUMMARY_METRICS,
 
 SWEEP_SPEEDS = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
 """Mean wind speeds (m/s) of the wind-speed sweep: `evaluate --sweep`, the demo and a study's final evaluation."""
+SWEEP_APART = ("static",)
+"""Policies the wind-resilience figures keep off the shared axis: static never moves and sits about 50
+below the rest, which on one axis flattens every other policy onto the zero line."""
 
 
 def wind_sweep(policies: Mapping[str, Policy], config: EnvConfig,

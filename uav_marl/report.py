@@ -30,6 +30,7 @@ from uav_marl.config import ConfigError, EnvConfig, atomic_path, atomic_write_te
 from uav_marl.core.wind import wind_profile
 from uav_marl.evaluation import (
     SUMMARY_METRICS,
+    SWEEP_APART,
     EvaluationDir,
     Trajectory,
     check_writable_folder,
@@ -47,9 +48,6 @@ FIGURE_SIZE = (8.0, 6.0)
 DPI = 100
 RESILIENCE_REFERENCE = "hover_oracle"
 """The policy the wind-resilience figure measures the others against."""
-RESILIENCE_APART = ("static",)
-"""Policies the wind-resilience figure draws in a panel of their own: static never moves and sits
-about 50 below the rest, which on a shared axis flattens every other policy onto the zero line."""
 REPORT_INFO = "report.json"
 """Marks a folder as a report of `build_report` and lists the files it wrote."""
 REPORT_WRITER = "uav-marl report"
@@ -215,7 +213,7 @@ def relative_sweep(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
 
 
 def sweep_figure(sweep: pd.DataFrame, reference: str = RESILIENCE_REFERENCE,
-                 apart: Sequence[str] = RESILIENCE_APART) -> Figure:
+                 apart: Sequence[str] = SWEEP_APART) -> Figure:
     """Wind resilience: each policy's R_fair minus `reference`'s on the same episodes, against
     the mean wind speed (mean and range over episodes), so that differences between policies
     stay visible next to one that collapses. Without the reference: absolute R_fair.
@@ -302,7 +300,7 @@ def build_report(out: str | os.PathLike, config: EnvConfig, runs: Mapping[str, S
     atomic_write_text(out / "comparison.md", table + "\n")
     sections = ["# uav-marl reproduction report", "", *notes, "",
                 "## Evaluation (eval-a and eval-b, mean [95% bootstrap interval])", "", table, ""]
-    apart = [name for name in RESILIENCE_APART if sweep is not None and name in set(sweep["policy"])]
+    apart = [name for name in SWEEP_APART if sweep is not None and name in set(sweep["policy"])]
     captions = {"fig1_wind_profiles.png": "Fig. 1: wind input profiles",
                 "fig2_training.png": "Fig. 2: TD3 vs PPO during training and evaluation",
                 "wind_resilience.png": f"R_fair against the mean wind speed, relative to {RESILIENCE_REFERENCE}"

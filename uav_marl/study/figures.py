@@ -10,15 +10,13 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from uav_marl.evaluation import SWEEP_APART
 from uav_marl.evaluation_targets import TARGET_FRACTION
 from uav_marl.render import colour
 from uav_marl.study import stats
 from uav_marl.study.collect import ON_STATION, StudyData, curve_tensor
 
 FIGURE_SIZE = (8.0, 5.0)
-LEFT_OUT_OF_WIND_RESILIENCE = ("static",)
-"""Controllers the wind-resilience figure leaves out: tens below the rest, they would squeeze every
-other line into one band."""
 
 
 def _arm_colours(arms: Sequence[str]) -> dict[str, str]:
@@ -96,7 +94,7 @@ def relative_sweep(data: StudyData, reference_sweep: pd.DataFrame) -> pd.DataFra
 
 def wind_resilience_figure(data: StudyData, reference_sweep: pd.DataFrame) -> Figure:
     """R_fair relative to hover_oracle against the mean wind speed: mean over seeds and its 95%
-    interval per arm, the controllers as dashed lines (but `LEFT_OUT_OF_WIND_RESILIENCE`)."""
+    interval per arm, the controllers as dashed lines (but `SWEEP_APART`)."""
     colours = _arm_colours(data.arms)
     relative = relative_sweep(data, reference_sweep)
     hover = reference_sweep[reference_sweep["policy"] == "hover_oracle"].set_index("wind_speed")["r_fair"]
@@ -110,7 +108,7 @@ def wind_resilience_figure(data: StudyData, reference_sweep: pd.DataFrame) -> Fi
         ax.fill_between(speeds, band[1], band[2], color=colours[arm], alpha=0.2)
     styles = iter(["--", ":", "-."])
     for name, group in reference_sweep.groupby("policy"):
-        if name in LEFT_OUT_OF_WIND_RESILIENCE:
+        if name in SWEEP_APART:
             continue
         values = group.set_index("wind_speed")["r_fair"] - hover
         ax.plot(values.index, values.to_numpy(), ls=next(styles, "--"), lw=1.2, color="black", label=name)

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from uav_marl.config import EVAL_SCENARIOS
-from uav_marl.evaluation import EVAL_SEED
+from uav_marl.evaluation import EVAL_SEED, SWEEP_APART
 from uav_marl.evaluation_targets import TARGET_FRACTION
 from uav_marl.provenance import cpu_model
 from uav_marl.study import stats
@@ -33,7 +33,6 @@ from uav_marl.study.collect import (
     pooled_reference,
 )
 from uav_marl.study.engine import CPUS_PER_TRIAL
-from uav_marl.study.figures import LEFT_OUT_OF_WIND_RESILIENCE
 from uav_marl.tables import markdown_table
 
 TEMPLATE = string.Template("""\
@@ -298,7 +297,7 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
                     + f" A verdict needs at least {stats.MIN_SEEDS} seeds per arm." if len(claims) else
                     "Not judged here: the claims compare TD3 with PPO (or centralized with parameter-shared), and "
                     "this study has no such pair of arms.")
-    left_out = (f" ({', '.join(LEFT_OUT_OF_WIND_RESILIENCE)}, far below the rest, is left out of the figure; "
+    left_out = (f" ({', '.join(SWEEP_APART)}, far below the rest, is left out of the figure; "
                 "`sweep.csv` has it)")
     text = TEMPLATE.substitute(
         name=spec.name, missing=missing, trials=trials, machines=machines_text(data),

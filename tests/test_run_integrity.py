@@ -32,11 +32,12 @@ from uav_marl.evaluation import EvaluationDir, run_evaluation, wind_sweep
 from uav_marl.report import relative_sweep, report_from_folders, sweep_figure
 from uav_marl.train import runner
 from uav_marl.train.algorithms import ExplorationSchedule
-from uav_marl.train.checkpoint import FORMAT, CheckpointError, decode_state, encode_state, load_model
+from uav_marl.train.checkpoint import FORMAT, CheckpointError, load_model
 from uav_marl.train.config import make_train_config
 from uav_marl.train.policy import load_policy
 from uav_marl.train.rundir import RunDir, RunLockedError, sha256
 from uav_marl.train.runner import ResumeError, Trainer, resume, train
+from uav_marl.train.state_codec import decode_state, encode_state
 
 
 class Crash(Exception):

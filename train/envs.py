@@ -34,7 +34,7 @@ def simulators(venv: VecEnv) -> list[Any]:
 
 def capture_env_state(venv: VecEnv) -> list[dict[str, Any]]:
     """Simulation state of every simulator in `venv` (worlds, generators, last steps: data and
-    uav_marl objects, which `uav_marl.train.checkpoint.encode_state` stores without pickle)."""
+    uav_marl objects, which `uav_marl.train.state_codec.encode_state` stores without pickle)."""
     return [sim.get_sim_state() for sim in simulators(venv)]
 
 

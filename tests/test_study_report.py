@@ -6,6 +6,7 @@ machine the report is written on."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -24,6 +25,7 @@ from uav_marl.study.collect import (
     episode_means,
     time_to_target,
 )
+from uav_marl.study.figures import final_scores_figure
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.markdown import concurrency_text, render
 from uav_marl.study.spec import spec_from_dict
@@ -175,3 +177,17 @@ def test_a_final_evaluation_cached_without_on_station_figures_is_redone(tmp_path
     assert {k: v for k, v in again.items() if k != "evaluation_seconds"} == \
         {k: v for k, v in info.items() if k != "evaluation_seconds"}
     assert final_evaluation(run.path, episodes=1, sweep_episodes=1) == again  # now it is the cache
+
+
+def test_the_final_scores_figure_of_a_single_arm_draws_without_warnings():
+    # One arm makes one-row Series; matplotlib deprecates float() of those (a FutureWarning per bar).
+    aggregates = pd.DataFrame([{"metric": metric, "arm": "ppo_centralized", "scenarios": group, "seeds": 1,
+                                "iqm": 19.0, "iqm_low": 18.5, "iqm_high": 19.5}
+                               for metric in ("r_fair", "r_fair_on_station")
+                               for group in ("eval-a", "eval-b", "pooled")])
+    references = pd.DataFrame([{"policy": "hover_oracle", "scenario": s, "r_fair": 19.2, "r_fair_on_station": 22.0}
+                               for s in ("eval-a", "eval-b")])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figure = final_scores_figure(aggregates, references)
+    assert len(figure.axes) == 3

@@ -35,8 +35,9 @@ def final_scores_figure(aggregates: pd.DataFrame, references: pd.DataFrame) -> F
                                             (ON_STATION, "s", ":", "on station")):
             rows = aggregates[(aggregates["scenarios"] == group) & (aggregates["metric"] == metric)]
             y = np.arange(len(rows))
-            ax.errorbar(rows["iqm"], y, xerr=[rows["iqm"] - rows["iqm_low"], rows["iqm_high"] - rows["iqm"]],
-                        fmt=marker, mfc="none" if metric == ON_STATION else None, capsize=3, label=label)
+            iqm, low, high = (rows[column].to_numpy(float) for column in ("iqm", "iqm_low", "iqm_high"))
+            ax.errorbar(iqm, y, xerr=[iqm - low, high - iqm], fmt=marker,
+                        mfc="none" if metric == ON_STATION else None, capsize=3, label=label)
             value = (hover if group == "pooled" else hover[hover["scenario"] == group])[metric].mean(skipna=False)
             if np.isfinite(value):
                 ax.axvline(value, color="grey", ls=line, lw=1, label=f"hover_oracle, {label}")

@@ -23,14 +23,13 @@ def db_to_linear(db: np.ndarray | float) -> np.ndarray | float:
     return np.exp(db * _DB)
 
 
-def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: RandomSource,
-                      world_axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Unit-mean fast-fading power gains |h|^2 for both link states from one set of draws.
 
     h = a + b g with g ~ CN(0, 1): Rician with K = a^2 / b^2 (LoS), Rayleigh (a = 0, b = 1,
     NLoS). With |g|^2 = E ~ Exp(1) and phase phi ~ U(0, 2 pi), |h|^2 = a^2 + b^2 E +
     2 a b sqrt(E) cos(phi). Both come from one block of uniforms (E by inversion, E = -ln(1 - u)),
-    the cheapest draw numpy offers. A `Stream` draws the worlds on `world_axis` of `shape`.
+    the cheapest draw numpy offers.
 
     Returns:
         (rayleigh, rician - rayleigh), float32 arrays of `shape`: a link in LoS gets their sum,
@@ -40,7 +39,7 @@ def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: RandomSource,
     f32 = np.float32
     a2 = f32(k / (k + 1.0))
     # In place: at large batches fresh temporaries cost more (page faults) than the arithmetic.
-    energy, excess = as_stream(rng).random((2, *shape), dtype=f32, axis=world_axis + 1)
+    energy, excess = rng.random((2, *shape), dtype=f32)
     np.subtract(f32(1.0), energy, out=energy)
     np.log(energy, out=energy)
     np.negative(energy, out=energy)
@@ -54,7 +53,7 @@ def fading_gain_pairs(shape: tuple[int, ...], k_db: float, rng: RandomSource,
     return energy, excess
 
 
-def rician_power_gains(los: np.ndarray, k_db: float, n_prb: int, rng: RandomSource) -> np.ndarray:
+def rician_power_gains(los: np.ndarray, k_db: float, n_prb: int, rng: np.random.Generator) -> np.ndarray:
     """Fast-fading power gains per PRB, float32, shape los.shape + (n_prb,): Rician where `los`
     is True, Rayleigh elsewhere (see `fading_gain_pairs`)."""
     rayleigh, rician_excess = fading_gain_pairs((*los.shape, n_prb), k_db, rng)
@@ -115,7 +114,8 @@ class FadingBlocks:
             worlds = self.shape[0]
             block = self.block_steps if stream.worlds_per_draw(worlds) == worlds else self.world_block_steps
             size = min(block, max(1, self.calls_per_episode - self.drawn))
-            self.rayleigh, self.rician_excess = fading_gain_pairs((size, *self.shape), self.k_db, stream, world_axis=1)
+            self.rayleigh, self.rician_excess = stream.draw(lambda generator, part: fading_gain_pairs(
+                (size, part.stop - part.start, *self.shape[1:]), self.k_db, generator), worlds, axis=1)
             self.next = 0
             self.drawn += size
         step = self.next

@@ -58,56 +58,79 @@ class Stream:
 
         `sample` draws for the worlds of the slice `part` (all of them from the batch's generator,
         or world b alone from generator b) and returns an array, or a tuple of arrays, with those
-        worlds on `axis`; per world the parts are concatenated there.
+        worlds on `axis`; per world, the parts (of one shape) are laid side by side there.
 
         Raises:
             ValueError: when `worlds` is not the number of per-world generators.
         """
         if not self.per_world:
             return sample(self.generator, slice(0, worlds))
-        if worlds != len(self.generators):
-            raise ValueError(f"Stream.draw: got a draw for {worlds} worlds; this stream has one generator "
-                             f"for each of {len(self.generators)} worlds")
-        parts = [sample(generator, slice(b, b + 1)) for b, generator in enumerate(self.generators)]
-        if isinstance(parts[0], tuple):
-            return tuple(np.concatenate(column, axis=axis) for column in zip(*parts, strict=True))
-        return np.concatenate(parts, axis=axis)
+        self._check(worlds)
+        first = sample(self.generators[0], slice(0, 1))
+        parts = first if isinstance(first, tuple) else (first,)
+        # Every world's part has the first's shape: each is copied into place as it is drawn.
+        outs = tuple(np.empty((*part.shape[:axis], worlds * part.shape[axis], *part.shape[axis + 1:]), part.dtype)
+                     for part in parts)
+        for b, generator in enumerate(self.generators):
+            drawn = parts if b == 0 else sample(generator, slice(b, b + 1))
+            for out, part in zip(outs, drawn if isinstance(drawn, tuple) else (drawn,), strict=True):
+                size = part.shape[axis]
+                out[(slice(None),) * axis + (slice(b * size, (b + 1) * size),)] = part
+        return outs if isinstance(first, tuple) else outs[0]
 
     def random(self, size: Size, dtype: type = np.float64, axis: int = 0) -> np.ndarray:
         """Uniform [0, 1) of shape `size`, the worlds on `axis` (as ``Generator.random``)."""
         if not self.per_world:
             return self.generator.random(size, dtype)
-        return self.draw(lambda generator, part: generator.random(_one_world(size, axis), dtype), _worlds(size, axis),
-                         axis)
+        return self._fill(lambda generator, out: generator.random(dtype=dtype, out=out), size, dtype, axis)
 
     def standard_normal(self, size: Size, axis: int = 0) -> np.ndarray:
         """Standard normal of shape `size`, the worlds on `axis` (as ``Generator.standard_normal``)."""
         if not self.per_world:
             return self.generator.standard_normal(size)
-        return self.draw(lambda generator, part: generator.standard_normal(_one_world(size, axis)),
-                         _worlds(size, axis), axis)
+        return self._fill(lambda generator, out: generator.standard_normal(out=out), size, np.float64, axis)
 
     def uniform(self, low: float | np.ndarray, high: float | np.ndarray, size: Size, axis: int = 0) -> np.ndarray:
         """Uniform [low, high) of shape `size`, the worlds on `axis` (as ``Generator.uniform``; `low`
         and `high` broadcast against one world's shape)."""
         if not self.per_world:
             return self.generator.uniform(low, high, size)
-        return self.draw(lambda generator, part: generator.uniform(low, high, _one_world(size, axis)),
-                         _worlds(size, axis), axis)
+        shape = _shape(size)
+        one_world = _one_world(shape, axis)
+        return self.draw(lambda generator, worlds: generator.uniform(low, high, one_world), shape[axis], axis)
+
+    def _fill(self, sample: Callable[[np.random.Generator, np.ndarray], np.ndarray], size: Size, dtype: type,
+              axis: int) -> np.ndarray:
+        """Per world, an array of `size` whose world b part `sample(generator b, out)` fills: in place
+        where the worlds are on axis 0 (each part is contiguous there; a generator fills only
+        contiguous arrays), else by `draw`."""
+        shape = _shape(size)
+        if axis != 0:
+            one_world = _one_world(shape, axis)
+            return self.draw(lambda generator, worlds: sample(generator, np.empty(one_world, dtype)), shape[axis], axis)
+        self._check(shape[0])
+        out = np.empty(shape, dtype)
+        for b, generator in enumerate(self.generators):
+            sample(generator, out[b:b + 1])
+        return out
+
+    def _check(self, worlds: int) -> None:
+        if worlds != len(self.generators):
+            raise ValueError(f"Stream: got a draw for {worlds} worlds; this stream has one generator for each "
+                             f"of {len(self.generators)} worlds")
 
 
 RandomSource = np.random.Generator | Stream
 """What the core's draw sites take: a plain generator (drawing for every world at once) or a `Stream`."""
 
 
-def _worlds(size: Size, axis: int) -> int:
-    return size if isinstance(size, int) else size[axis]
+def _shape(size: Size) -> tuple[int, ...]:
+    return (size,) if isinstance(size, int) else tuple(size)
 
 
-def _one_world(size: Size, axis: int) -> tuple[int, ...]:
-    shape = [size] if isinstance(size, int) else list(size)
-    shape[axis] = 1
-    return tuple(shape)
+def _one_world(shape: tuple[int, ...], axis: int) -> tuple[int, ...]:
+    """`shape` with one world on `axis`."""
+    return (*shape[:axis], 1, *shape[axis + 1:])
 
 
 def as_stream(rng: np.random.Generator | Stream) -> Stream:

@@ -1,5 +1,6 @@
-"""The TorchRL face: specs TorchRL accepts, and the physics of B ParallelEnvs or one batched World
-through rollouts that cross episode ends (TorchRL's own reset of finished worlds)."""
+"""The TorchRL face: specs TorchRL accepts, and the physics of B ParallelEnvs (seeding='per_world') or
+of one batched World (seeding='batch') through rollouts that cross episode ends (TorchRL's own reset of
+finished worlds)."""
 
 from __future__ import annotations
 
@@ -119,22 +120,16 @@ def test_seeds_reproduce_and_worlds_differ():
         assert not torch.equal(a[0], a[1]) and not torch.equal(a[1], a[2])  # no copies replaying one episode
 
 
-def test_partial_reset_per_world_and_refused_in_batch():
-    env = UAVTorchRLEnv(num_worlds=3, seeding="per_world", seed=0, max_cycles=STEPS)
+@pytest.mark.parametrize("seeding", ["batch", "per_world"])
+def test_a_reset_of_some_worlds_is_refused_and_of_all_accepted(seeding):
+    env = UAVTorchRLEnv(num_worlds=3, seeding=seeding, seed=0, max_cycles=STEPS)
     td = env.reset()
-    for _ in range(2):
-        td.set((GROUP, "action"), torch.zeros(3, 3, 2))
-        td = env.step(td)["next"]
-    before = td["state"].clone()
-    td.set("_reset", torch.tensor([[False], [True], [False]]))  # as TorchRL's maybe_reset passes it
-    reset = env.reset(td)
-    assert [world.t for world in env.worlds.worlds] == [2, 0, 2]
-    assert torch.equal(reset["state"][[0, 2]], before[[0, 2]]) and reset["state"][1, -1] == 0.0
-
-    batch = UAVTorchRLEnv(num_worlds=3, seed=0, max_cycles=STEPS)
-    batch.reset()
-    with pytest.raises(ValueError, match="with seeding='batch' the worlds reset together"):
-        batch.reset(TensorDict({"_reset": torch.tensor([[False], [True], [False]])}, batch_size=[3]))
+    td.set((GROUP, "action"), torch.zeros(3, 3, 2))
+    td = env.step(td)["next"]
+    with pytest.raises(ValueError, match=r"_reset: got a reset of worlds \[1\] of 3; the worlds run in lockstep"):
+        env.reset(td.clone().set("_reset", torch.tensor([[False], [True], [False]])))  # as maybe_reset passes it
+    reset = env.reset(td.set("_reset", torch.ones(3, 1, dtype=torch.bool)))
+    assert env.worlds.world.t == 0 and torch.equal(reset["state"][:, -1], torch.zeros(3))
 
 
 def test_device_holds_every_tensor_and_bad_arguments_are_refused():

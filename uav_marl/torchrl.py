@@ -16,27 +16,29 @@ of D agents (TorchRL's multi-agent layout, as its PettingZoo wrapper builds it):
 
 Episodes end by truncation after ``episode.max_steps`` steps, never by termination; TorchRL's
 rollouts and collectors then reset the worlds whose ``"_reset"`` is set (``step_and_maybe_reset``),
-which is the whole batch, since all worlds start and end together. The tensors live on `device`
-(the physics runs in numpy on the CPU; actions are read back from the device).
+which is the whole batch, since all worlds start and end together (the worlds run in lockstep, so
+a ``"_reset"`` of some of them is refused). The tensors live on `device` (the physics runs in
+numpy on the CPU; actions are read back from the device).
 
-Seeding (``seeding=``), from ``set_seed(seed)`` (or ``seed=``), which the next reset uses; later
-resets continue the worlds' generators, as a ParallelEnv reset without a seed does:
+Both seedings step one `World` of B worlds in one vectorized call; they differ in where its random
+numbers come from (``seeding=``, `uav_marl.core.streams`). The seed is ``set_seed(seed)``'s (or
+``seed=``'s), which the next reset uses; later resets continue the worlds' generators, as a
+ParallelEnv reset without a seed does:
 
-- ``"batch"`` (default): one `World` of B worlds, stepped in one vectorized call, seeded with
-  ``seed``. Its worlds are those of ``BatchedVecEnv(num_worlds=B)`` and of
+- ``"batch"`` (default): one generator per concern draws for all B worlds at once, seeded with
+  ``seed``. The worlds are those of ``BatchedVecEnv(num_worlds=B)`` and of
   ``evaluation.run_episodes(episodes=B, seed=seed)``; with B = 1, the ParallelEnv's reset with
-  ``seed``. The worlds draw from shared generators (one per concern), so world b is not the
-  ParallelEnv's episode for any seed, and a reset is of all worlds at once.
-- ``"per_world"``: B single worlds, world b seeded with ``seed + b``: world b is exactly
-  ``parallel_env(config).reset(seed=seed + b)`` followed by its resets without a seed, each world
-  has its own seed stream and a ``"_reset"`` may name any subset. It steps the worlds one by one
-  (several times slower than ``"batch"``; see BENCHMARKS.md).
+  ``seed``. World b's numbers depend on the other worlds, so it is not the ParallelEnv's episode
+  for any seed.
+- ``"per_world"``: each world has its own seed stream, world b's seeded with ``seed + b``: world b
+  is exactly ``parallel_env(config).reset(seed=seed + b)`` followed by its resets without a seed.
+  It costs B generator calls per draw instead of one (see BENCHMARKS.md for both rates).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal, NamedTuple, get_args
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -48,15 +50,13 @@ from uav_marl.config import EnvConfig, is_integer, make_config
 from uav_marl.core import World, WorldStep
 from uav_marl.core.observation import ObservationEncoder
 from uav_marl.core.state import state_layout
+from uav_marl.core.streams import SEEDINGS, Seeding
 from uav_marl.env import check_seed
 
 GROUP = "uav"
 """The agent group: all D UAV-BSs, agent d of the group being ``uav_d`` of the ParallelEnv."""
 INFO_KEYS = ("r_fair", "sum_throughput_mbps", "fair_share")
 """The ``(GROUP, "info")`` entries, each (B, D) float32."""
-Seeding = Literal["batch", "per_world"]
-SEEDINGS: tuple[str, ...] = get_args(Seeding)
-"""The seedings (see the module docstring)."""
 
 
 class Snapshot(NamedTuple):
@@ -78,11 +78,11 @@ class Snapshot(NamedTuple):
     """(B, D) each UAV's share of R_fair."""
 
 
-class BatchWorlds:
-    """``seeding="batch"``: one `World` of B worlds (see the module docstring)."""
+class Worlds:
+    """One `World` of B worlds, seeded as `seeding` says (see the module docstring)."""
 
-    def __init__(self, config: EnvConfig, num_worlds: int) -> None:
-        self.world = World(config, batch_size=num_worlds)
+    def __init__(self, config: EnvConfig, num_worlds: int, seeding: Seeding) -> None:
+        self.world = World(config, batch_size=num_worlds, seeding=seeding)
 
     def reset(self, worlds: np.ndarray | None, seed: int | None) -> Snapshot:
         """Reset every world (`worlds`, a (B,) bool mask, must select all of them or be None).
@@ -92,8 +92,7 @@ class BatchWorlds:
         """
         if worlds is not None and not worlds.all():
             raise ValueError(f"_reset: got a reset of worlds {np.flatnonzero(worlds).tolist()} of "
-                             f"{len(worlds)}; with seeding='batch' the worlds reset together (use "
-                             "seeding='per_world' to reset some of them)")
+                             f"{len(worlds)}; the worlds run in lockstep and reset together")
         return self.snapshot(self.world.reset(seed=seed))
 
     def step(self, actions: np.ndarray) -> Snapshot:
@@ -105,44 +104,14 @@ class BatchWorlds:
                         step.fair_share)
 
 
-class SeparateWorlds:
-    """``seeding="per_world"``: B single worlds, world b seeded with seed + b (see the module docstring)."""
-
-    def __init__(self, config: EnvConfig, num_worlds: int) -> None:
-        self.worlds = [World(config, batch_size=1) for _ in range(num_worlds)]
-        self.steps: list[WorldStep] = []
-
-    def reset(self, worlds: np.ndarray | None, seed: int | None) -> Snapshot:
-        """Reset the worlds of the (B,) bool mask `worlds` (None: all)."""
-        if not self.steps:  # the first reset starts every world
-            worlds = None
-        selected = range(len(self.worlds)) if worlds is None else np.flatnonzero(worlds).tolist()
-        steps = self.steps or [None] * len(self.worlds)
-        for b in selected:
-            steps[b] = self.worlds[b].reset(seed=None if seed is None else seed + b)
-        self.steps = steps
-        return self.snapshot()
-
-    def step(self, actions: np.ndarray) -> Snapshot:
-        self.steps = [world.step(actions[b:b + 1]) for b, world in enumerate(self.worlds)]
-        return self.snapshot()
-
-    def snapshot(self) -> Snapshot:
-        steps = self.steps
-        return Snapshot(np.concatenate([s.observation for s in steps]), np.concatenate([s.reward for s in steps]),
-                        np.concatenate([w.state(s) for w, s in zip(self.worlds, steps, strict=True)]),
-                        np.array([s.truncated for s in steps]), np.concatenate([s.r_fair for s in steps]),
-                        np.concatenate([s.sum_throughput_mbps for s in steps]),
-                        np.concatenate([s.fair_share for s in steps]))
-
-
 class UAVTorchRLEnv(EnvBase):
     """TorchRL `EnvBase` over B worlds of the numpy core (see the module docstring).
 
     Args:
         config: an `EnvConfig`, a preset name, a mapping or None (as `uav_marl.config.make_config`).
         num_worlds: B, the batch size.
-        seeding: ``"batch"`` (one vectorized World) or ``"per_world"`` (world b seeded with seed + b).
+        seeding: ``"batch"`` (one generator per concern for all worlds) or ``"per_world"`` (world b
+            with its own generators, seeded with seed + b).
         seed: if given, `set_seed(seed)` before the first reset.
         device: where the tensors live.
         **overrides: config overrides (``wind="gust"``, ``channel__model="uma_av"``, ...).
@@ -160,7 +129,7 @@ class UAVTorchRLEnv(EnvBase):
             raise ValueError(f"num_worlds: got {num_worlds!r}; allowed: an integer >= 1")
         num_worlds = int(num_worlds)
         config = make_config(config, **overrides)
-        worlds = (BatchWorlds if seeding == "batch" else SeparateWorlds)(config, num_worlds)
+        worlds = Worlds(config, num_worlds, seeding)
         super().__init__(device=device, batch_size=torch.Size([num_worlds]))
         self.config = config
         self.worlds = worlds

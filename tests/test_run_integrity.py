@@ -28,7 +28,8 @@ import uav_marl
 from uav_marl import ConfigError, make_config
 from uav_marl.cli import main
 from uav_marl.controllers import make_controller
-from uav_marl.evaluation import EvaluationDir, run_evaluation, wind_sweep
+from uav_marl.evaluation import run_evaluation, wind_sweep
+from uav_marl.evaluation_dir import EvaluationDir
 from uav_marl.report import relative_sweep, report_from_folders, sweep_figure
 from uav_marl.train import runner
 from uav_marl.train.algorithms import ExplorationSchedule

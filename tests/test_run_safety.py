@@ -21,7 +21,7 @@ import pytest
 
 from uav_marl import ConfigError
 from uav_marl.cli import main
-from uav_marl.evaluation import EvaluationDir
+from uav_marl.evaluation_dir import EvaluationDir
 from uav_marl.report import report_from_folders
 from uav_marl.train import checkpoint as checkpoint_module
 from uav_marl.train.checkpoint import CheckpointError
@@ -308,12 +308,12 @@ def test_an_evaluation_is_read_only_as_written(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"summary_eval_scenarios\.csv of this evaluation is missing"):
         report_from_folders(out, [], tmp_path / "report")
     # killed while writing: the folder says so, and evaluating into it again repairs it
-    import uav_marl.evaluation as evaluation_module
+    import uav_marl.evaluation_dir as evaluation_dir_module
 
     def die(*args):
         raise Crash
 
-    monkeypatch.setattr(evaluation_module, "save_trajectories", die)
+    monkeypatch.setattr(evaluation_dir_module, "save_trajectories", die)
     with pytest.raises(Crash):
         evaluate(out, "--no-sweep")
     monkeypatch.undo()

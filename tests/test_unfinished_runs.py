@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from uav_marl.cli import main
-from uav_marl.evaluation import EvaluationDir, training_note
+from uav_marl.evaluation_dir import EvaluationDir, training_note
 from uav_marl.train.config import make_train_config
 from uav_marl.train.rundir import RunDir
 from uav_marl.train.runner import Trainer, train

@@ -44,7 +44,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from uav_marl.evaluation import npz_problem
+from uav_marl.evaluation_dir import npz_problem
 from uav_marl.train.algorithms import build_model
 from uav_marl.train.config import TrainConfig, train_config_from_dict, train_config_to_dict
 from uav_marl.train.envs import capture_env_state, make_vec_env, restore_env_state

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from uav_marl.config import EnvConfig
 from uav_marl.core import ACTION_MAPPINGS
 from uav_marl.core.geometry import area_bounds, norm2d
-from uav_marl.evaluation import Trajectory
+from uav_marl.evaluation_dir import Trajectory
 from uav_marl.render import colour
 
 

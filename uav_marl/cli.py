@@ -30,7 +30,8 @@ from typing import Annotated, Any, Literal, TypeVar
 import tyro
 
 from uav_marl.config import SCENARIOS, ConfigError, EnvConfig
-from uav_marl.evaluation import SWEEP_SPEEDS, check_count, check_distinct, training_note
+from uav_marl.evaluation import SWEEP_SPEEDS, check_count, check_distinct
+from uav_marl.evaluation_dir import training_note
 from uav_marl.train.algorithms import ALGORITHMS
 from uav_marl.train.config import RunConfig, TrainConfig
 
@@ -421,7 +422,8 @@ class EvaluateCommand:
 
 
 def _evaluate(argv: Sequence[str]) -> int:
-    from uav_marl.evaluation import EvaluationDir, run_evaluation
+    from uav_marl.evaluation import run_evaluation
+    from uav_marl.evaluation_dir import EvaluationDir
 
     command = parse(EvaluateCommand, argv, "uav-marl evaluate")
     EvaluationDir(command.out).check_new()

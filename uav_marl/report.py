@@ -28,9 +28,9 @@ from matplotlib.figure import Figure
 
 from uav_marl.config import ConfigError, EnvConfig, atomic_path, atomic_write_text, config_from_dict
 from uav_marl.core.wind import wind_profile
-from uav_marl.evaluation import (
+from uav_marl.evaluation import SWEEP_APART
+from uav_marl.evaluation_dir import (
     SUMMARY_METRICS,
-    SWEEP_APART,
     EvaluationDir,
     Trajectory,
     check_writable_folder,

@@ -17,7 +17,8 @@ from typing import Any
 
 from uav_marl.config import EVAL_SCENARIOS, atomic_write_text
 from uav_marl.core.episode import ON_STATION_METRICS
-from uav_marl.evaluation import EVAL_SEED, SWEEP_SPEEDS, evaluate, wind_sweep, write_frame
+from uav_marl.evaluation import EVAL_SEED, SWEEP_SPEEDS, evaluate, wind_sweep
+from uav_marl.evaluation_dir import write_frame
 from uav_marl.study.studydir import FinalEvalDir
 from uav_marl.train.config import TrainConfig
 from uav_marl.train.policy import TrainedPolicy

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from uav_marl.config import EVAL_SCENARIOS, atomic_write_text, config_to_dict
-from uav_marl.evaluation import write_frame
+from uav_marl.evaluation_dir import write_frame
 from uav_marl.evaluation_targets import hover_targets
 from uav_marl.report import save_figure
 from uav_marl.study import figures

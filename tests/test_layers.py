@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import ast
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -18,18 +20,41 @@ ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = [*sorted((ROOT / "uav_marl" / "config").glob("*.py")), *sorted((ROOT / "uav_marl" / "core").glob("*.py")),
            *sorted((ROOT / "wrappers").glob("*.py")),
            *(ROOT / "uav_marl" / name for name in ("__init__.py", "env.py", "controllers.py", "evaluation.py",
-                                                   "evaluation_targets.py", "policy.py", "render.py", "tables.py",
-                                                   "torchrl.py", "benchmarl.py"))]
+                                                   "evaluation_dir.py", "evaluation_targets.py", "policy.py",
+                                                   "render.py", "tables.py", "torchrl.py", "benchmarl.py"))]
 """The library layer (ARCHITECTURE.md): config, core, the faces (the optional TorchRL env and BenchMARL task
 too), controllers, evaluation, policy."""
 APPLICATION = ("uav_marl.train", "uav_marl.cli", "uav_marl.report", "uav_marl.bench", "uav_marl.demo",
                "uav_marl.animate", "uav_marl.analysis", "uav_marl.study", "uav_marl.provenance")
-TOP_LEVEL_IMPORTS_ONLY = [*sorted((ROOT / "uav_marl" / "bench").glob("*.py")),
-                          *sorted((ROOT / "uav_marl" / "study").glob("*.py")), ROOT / "uav_marl" / "demo.py",
-                          *sorted((ROOT / "train").glob("*.py")), ROOT / "uav_marl" / "report.py",
-                          ROOT / "uav_marl" / "animate.py", ROOT / "uav_marl" / "provenance.py",
-                          ROOT / "uav_marl" / "analysis.py", *sorted((ROOT / "train" / "algorithms").glob("*.py"))]
-"""Application modules that import at the top of the file only (the rest follow, see the report)."""
+SOURCES = {"uav_marl": ROOT / "uav_marl", "uav_marl.train": ROOT / "train", "uav_marl.wrappers": ROOT / "wrappers"}
+"""Where each installed package's modules live (pyproject's package-dir)."""
+
+
+def module_name(path: Path) -> str:
+    """The import name of a source file, e.g. train/rundir.py -> uav_marl.train.rundir."""
+    for package, folder in sorted(SOURCES.items(), key=lambda item: -len(item[0])):
+        if path.is_relative_to(folder):
+            return ".".join([package, *path.relative_to(folder).with_suffix("").parts]).removesuffix(".__init__")
+    raise ValueError(path)
+
+
+def in_application(name: str) -> bool:
+    """Whether module `name` belongs to the application layer (uav_marl.benchmarl is not uav_marl.bench)."""
+    return any(name == package or name.startswith(package + ".") for package in APPLICATION)
+
+
+MODULES = sorted(path for folder in SOURCES.values() for path in folder.rglob("*.py"))
+"""Every source module of the package (uav_marl/, train/, wrappers/)."""
+LAZY_IMPORTS_ALLOWED = {
+    ROOT / "uav_marl" / "cli.py": "each command imports torch, SB3, Ray or matplotlib only when it runs, so that "
+                                  "`uav-marl --help` and config errors are fast and work without the extras",
+}
+"""Application modules allowed to import inside functions, on purpose, each with its reason
+(`test_uav_marl_help_imports_no_torch` checks the CLI's)."""
+TOP_LEVEL_IMPORTS_ONLY = [path for path in MODULES if in_application(module_name(path))
+                          and path not in LAZY_IMPORTS_ALLOWED]
+"""Application modules, which import at the top of the file only (an optional dependency is a
+guarded top-level import), bar the allowed ones."""
 
 
 def imported_modules(tree: ast.AST) -> list[str]:
@@ -54,6 +79,38 @@ def test_application_modules_import_at_the_top(path):
     nested = [node.lineno for node in ast.walk(tree) if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
               for inner in ast.walk(node) if isinstance(inner, (ast.Import, ast.ImportFrom))]
     assert not nested, f"imports inside functions at lines {nested}"
+
+
+def test_uav_marl_help_imports_no_torch():
+    """The reason cli.py may import inside functions (`LAZY_IMPORTS_ALLOWED`): `uav-marl --help`
+    loads neither torch, SB3 nor Ray (a fresh interpreter; this one has them loaded already)."""
+    code = ("import sys\nfrom uav_marl.cli import main\nrc = main(['--help'])\n"
+            "print(rc, sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'stable_baselines3', 'ray'}))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert done.stdout.startswith("usage: uav-marl COMMAND") and "  train  " in done.stdout
+    assert done.stdout.splitlines()[-1] == "0 []"
+
+
+LINE_LIMIT = 400
+"""A module over this many lines must be one concern, named in ARCHITECTURE.md's table."""
+
+
+def long_module_table(text: str) -> dict[str, str]:
+    """{module path: its one concern} from ARCHITECTURE.md's table of modules over 400 lines."""
+    section = text.split("### Modules over 400 lines", 1)[1].split("\n#", 1)[0]
+    rows = [line.split("|")[1:3] for line in section.splitlines() if line.startswith("| `")]
+    return {path.strip().strip("`"): concern.strip() for path, concern in rows}
+
+
+def test_every_module_over_400_lines_is_one_concern_named_in_the_architecture():
+    long = {str(path.relative_to(ROOT)): len(path.read_text().splitlines()) for path in MODULES}
+    long = {path: lines for path, lines in long.items() if lines > LINE_LIMIT}
+    table = long_module_table((ROOT / "ARCHITECTURE.md").read_text())
+    assert all(table.values()), "every row says the module's one concern"
+    missing = sorted(set(long) - set(table))
+    assert not missing, f"over {LINE_LIMIT} lines but not in ARCHITECTURE.md's table (split them, or name the " \
+                        f"one concern): {', '.join(f'{p} ({long[p]})' for p in missing)}"
+    assert not sorted(set(table) - set(long)), "rows for modules no longer over the limit (remove them)"
 
 
 def test_bench_uses_public_hooks_and_the_run_directory_object():

@@ -49,7 +49,7 @@ from typing import Any
 import filelock
 import pandas as pd
 
-from uav_marl.config import ConfigError, atomic_write_text
+from uav_marl.config import ConfigError, atomic_write_text, sha256
 from uav_marl.train.config import TrainConfig, load_train_config, save_train_config
 
 logger = logging.getLogger(__name__)
@@ -94,15 +94,6 @@ def check_checkpoint_name(name: Any) -> str:
         raise CheckpointError(f"checkpoint name {name!r} is not one uav-marl writes (ckpt_ and the episode count, "
                               "a folder directly under checkpoints/)")
     return name
-
-
-def sha256(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of a file."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:

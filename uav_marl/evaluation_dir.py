@@ -15,7 +15,6 @@ evaluation, or an edited or truncated file).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import tempfile
@@ -28,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from uav_marl.config import ConfigError, atomic_path, atomic_write_text
+from uav_marl.config import ConfigError, atomic_path, atomic_write_text, sha256
 from uav_marl.tables import markdown_table
 
 __all__ = [
@@ -81,15 +80,6 @@ class Trajectory:
     move: np.ndarray | None = None
     """(T + 1, D, 2) the commanded moves (m) the World recorded, zero at t = 0; None in files saved
     before it was kept"""
-
-
-def sha256(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of a file."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def check_writable_folder(path: str | os.PathLike, option: str = "--out") -> None:

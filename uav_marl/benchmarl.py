@@ -61,7 +61,8 @@ class UAVTaskConfig:
     max_steps: int = 256
     """``episode.max_steps``: the episode length (BenchMARL's evaluation rollouts are one episode)."""
     seeding: str = "batch"
-    """The env's seeding (`uav_marl.torchrl`): 'batch' (one vectorized World) or 'per_world'."""
+    """The env's seeding (`uav_marl.torchrl`), both one batched World: 'batch' (one generator per concern for
+    every copy) or 'per_world' (copy b draws what ParallelEnv(seed + b) draws, at about 1.3x the step's cost)."""
     overrides: Mapping[str, Any] = field(default_factory=dict)
     """Further `make_config` overrides, e.g. ``{"channel.fading_sampler": "trace"}``."""
 

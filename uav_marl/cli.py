@@ -562,7 +562,7 @@ class StudyRunCommand:
     storage: str | None = None
     """Tune storage every node sees (shared path or bucket URI); required with --address."""
     max_concurrent: int | None = None
-    """Trials at once (default: the CPU count)."""
+    """Trials at once (default: this machine's CPU count, with --address too: give it for a cluster)."""
     reuse: tuple[Path, ...] = ()
     """Other study directories (the first wins where several hold a config): their finished trials with the
     same config as a trial here are copied, not retrained (e.g. a new arm beside an existing study's baseline)."""

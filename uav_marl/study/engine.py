@@ -228,7 +228,8 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
             private local Ray on this machine.
         storage: Tune's storage (a shared path or bucket URI); required with `address`, as Ray
             needs storage that every node sees. The study directory must then be shared too.
-        max_concurrent: trials at once (default: the CPU count here, or the cluster's CPUs).
+        max_concurrent: trials at once (default: the CPU count of this machine, with `address` too: give
+            it to use a cluster's CPUs).
         progress: show the study's progress bar.
         reuse: other study directories (one, or several in order of preference): each of their
             finished, evaluated trials whose config trains the same as one of this study's trials

@@ -21,13 +21,22 @@ LIBRARY = [*sorted((ROOT / "uav_marl" / "config").glob("*.py")), *sorted((ROOT /
            *sorted((ROOT / "wrappers").glob("*.py")),
            *(ROOT / "uav_marl" / name for name in ("__init__.py", "env.py", "controllers.py", "evaluation.py",
                                                    "evaluation_dir.py", "evaluation_targets.py", "policy.py",
-                                                   "render.py", "tables.py", "torchrl.py", "benchmarl.py"))]
+                                                   "render.py", "tables.py", "torchrl.py", "benchmarl.py",
+                                                   "messages.py"))]
 """The library layer (ARCHITECTURE.md): config, core, the faces (the optional TorchRL env and BenchMARL task
 too), controllers, evaluation, policy."""
 APPLICATION = ("uav_marl.train", "uav_marl.cli", "uav_marl.report", "uav_marl.bench", "uav_marl.demo",
                "uav_marl.animate", "uav_marl.analysis", "uav_marl.study", "uav_marl.provenance")
 SOURCES = {"uav_marl": ROOT / "uav_marl", "uav_marl.train": ROOT / "train", "uav_marl.wrappers": ROOT / "wrappers"}
 """Where each installed package's modules live (pyproject's package-dir)."""
+
+
+def test_every_module_has_a_layer():
+    modules = [path for folder in SOURCES.values() for path in sorted(folder.rglob("*.py"))]
+    library = {path.resolve() for path in LIBRARY}
+    unplaced = [module_name(path) for path in modules
+                if path.resolve() not in library and not in_application(module_name(path))]
+    assert not unplaced, f"modules in neither LIBRARY nor APPLICATION (ARCHITECTURE.md's layers): {unplaced}"
 
 
 def module_name(path: Path) -> str:

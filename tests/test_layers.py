@@ -100,6 +100,17 @@ def test_uav_marl_help_imports_no_torch():
     assert done.stdout.splitlines()[-1] == "0 []"
 
 
+def test_uav_marl_train_help_imports_no_torch():
+    """`uav-marl train --help` builds its flags from the config dataclasses and the algorithm registry,
+    which load no torch: the runner is imported only once the flags have parsed."""
+    code = ("import sys\nfrom uav_marl.cli import main\ntry:\n    main(['train', '--help'])\n"
+            "except SystemExit as stop:\n    rc = stop.code\n"
+            "print(rc, sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'stable_baselines3', 'ray'}))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert "--td3.learning-rate" in done.stdout and "--ppo.n-steps" in done.stdout
+    assert done.stdout.splitlines()[-1] == "0 []"
+
+
 LINE_LIMIT = 400
 """A module over this many lines must be one concern, named in ARCHITECTURE.md's table."""
 

@@ -176,7 +176,6 @@ class TrainOptions:
 def _train(argv: Sequence[str]) -> int:
     from uav_marl.train.config import config_differences, flat_config, make_train_config
     from uav_marl.train.rundir import RunDir
-    from uav_marl.train.runner import Trainer, train
 
     early = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     for flag in ("--preset", "--env-preset", "--resume", "--run-dir"):
@@ -195,6 +194,7 @@ def _train(argv: Sequence[str]) -> int:
         wanted = TrainOptions.config(parse(flags.command, argv, prog, default=flags.default(stored)))
         changes = flat_config(wanted)
         overrides = {name.replace(".", "__"): changes[name] for name in config_differences(stored, wanted)}
+        from uav_marl.train.runner import Trainer  # torch and SB3 only once the flags parsed (--help is fast)
         return _trained(Trainer.resume(run.path, overrides).train(resume=True))
     preset = known.preset or "quick"
     default = flags.default(make_train_config(preset, env=known.env_preset), preset=preset,
@@ -203,6 +203,7 @@ def _train(argv: Sequence[str]) -> int:
     config = TrainOptions.config(command)
     run = config.run
     run_dir = command.run_dir or Path("runs") / f"{run.algo}-{run.mode}-{Path(command.preset).stem}-seed{run.seed}"
+    from uav_marl.train.runner import train
     return _trained(train(config, run_dir, command="uav-marl train " + " ".join(argv)))
 
 

@@ -28,3 +28,23 @@ COMBOS = {
 def combo(request) -> dict:
     """One config combination as keyword overrides."""
     return dict(COMBOS[request.param])
+
+
+class Crash(Exception):
+    """Stands for a process dying at the point a test plants it (what it wrote stays)."""
+
+
+def crash_after_first_checkpoint(monkeypatch, start):
+    """Call `start()` (a training run) with the trainer dying right after its first checkpoint."""
+    from uav_marl.train.runner import Trainer
+
+    original = Trainer.checkpoint
+
+    def checkpoint_then_die(self, *args):
+        original(self, *args)
+        raise Crash
+
+    monkeypatch.setattr(Trainer, "checkpoint", checkpoint_then_die)
+    with pytest.raises(Crash):
+        start()
+    monkeypatch.setattr(Trainer, "checkpoint", original)

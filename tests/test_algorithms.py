@@ -18,6 +18,7 @@ import pytest
 import torch
 from stable_baselines3 import A2C
 
+from conftest import crash_after_first_checkpoint
 from uav_marl import ConfigError
 from uav_marl.cli import main
 from uav_marl.config.fields import Section, bounded
@@ -25,7 +26,6 @@ from uav_marl.train.algorithms import ALGORITHMS, Algorithm
 from uav_marl.train.config import make_train_config, train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.policy import load_policy
 from uav_marl.train.rundir import RunDir
-from uav_marl.train.runner import Trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,10 +78,6 @@ def weights(run_dir):
     return [p.detach().clone() for p in load_policy(run_dir).model.policy.parameters()]
 
 
-class Crash(Exception):
-    """Stands for a process dying right after a checkpoint."""
-
-
 @pytest.mark.slow
 def test_a_toy_algorithm_added_through_the_registry_trains_resumes_evaluates_and_reports(tmp_path, monkeypatch,
                                                                                          capsys):
@@ -97,16 +93,7 @@ def test_a_toy_algorithm_added_through_the_registry_trains_resumes_evaluates_and
         assert training_digest(dataclasses.replace(config, td3=dataclasses.replace(config.td3, tau=0.5))) == \
             training_digest(config) != training_digest(dataclasses.replace(config, toy=ToyConfig(n_steps=2)))
 
-        original = Trainer.checkpoint
-
-        def checkpoint_then_die(self, *args):
-            original(self, *args)
-            raise Crash
-
-        monkeypatch.setattr(Trainer, "checkpoint", checkpoint_then_die)
-        with pytest.raises(Crash):
-            main([*train, "--run-dir", str(tmp_path / "crashed")])
-        monkeypatch.setattr(Trainer, "checkpoint", original)
+        crash_after_first_checkpoint(monkeypatch, lambda: main([*train, "--run-dir", str(tmp_path / "crashed")]))
         assert main(["train", "--resume", str(tmp_path / "crashed")]) == 0
         for kind in ("train", "eval"):
             pd.testing.assert_frame_equal(metrics(tmp_path / "crashed", kind), metrics(tmp_path / "reference", kind))

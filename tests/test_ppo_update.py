@@ -26,7 +26,8 @@ from uav_marl.train.algorithms.ppo_model import PaperPPO
 from uav_marl.train.config import make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.flat_ppo_update import FlatPPOUpdate
-from uav_marl.train.runner import EpisodeRecorder, Trainer, load_run_model, resume, train
+from uav_marl.train.learners import EpisodeRecorder
+from uav_marl.train.runner import Trainer, load_run_model, resume, train
 
 pytestmark = pytest.mark.slow
 

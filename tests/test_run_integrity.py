@@ -25,6 +25,7 @@ import pytest
 import yaml
 
 import uav_marl
+from conftest import crash_after_first_checkpoint
 from uav_marl import ConfigError, make_config
 from uav_marl.cli import main
 from uav_marl.controllers import make_controller
@@ -37,12 +38,8 @@ from uav_marl.train.checkpoint import FORMAT, CheckpointError, load_model
 from uav_marl.train.config import make_train_config
 from uav_marl.train.policy import load_policy
 from uav_marl.train.rundir import RunDir, RunLockedError, sha256
-from uav_marl.train.runner import ResumeError, Trainer, resume, train
+from uav_marl.train.runner import ResumeError, resume, train
 from uav_marl.train.state_codec import decode_state, encode_state
-
-
-class Crash(Exception):
-    """Stands for a process dying right after a checkpoint."""
 
 
 def metrics(run_dir, kind):
@@ -68,16 +65,7 @@ def references(tmp_path_factory):
 
 def crashed_run(run_dir, config, monkeypatch):
     """A run that died right after its first checkpoint (4 of 8 episodes)."""
-    original = Trainer.checkpoint
-
-    def checkpoint_then_die(self, *args):
-        original(self, *args)
-        raise Crash
-
-    monkeypatch.setattr(Trainer, "checkpoint", checkpoint_then_die)
-    with pytest.raises(Crash):
-        train(config, run_dir)
-    monkeypatch.setattr(Trainer, "checkpoint", original)
+    crash_after_first_checkpoint(monkeypatch, lambda: train(config, run_dir))
     assert RunDir(run_dir).manifest()["progress"]["episodes"] == 4
     return run_dir
 

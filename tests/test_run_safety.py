@@ -19,6 +19,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from conftest import Crash, crash_after_first_checkpoint
 from uav_marl import ConfigError
 from uav_marl.cli import main
 from uav_marl.evaluation_dir import EvaluationDir
@@ -28,11 +29,7 @@ from uav_marl.train.checkpoint import CheckpointError
 from uav_marl.train.config import make_train_config
 from uav_marl.train.policy import load_policy
 from uav_marl.train.rundir import RunDir, check_checkpoint_name, sha256
-from uav_marl.train.runner import Trainer, resume, train
-
-
-class Crash(Exception):
-    """Stands for a process killed at that point."""
+from uav_marl.train.runner import resume, train
 
 
 def eight_episodes(**extra):
@@ -57,16 +54,7 @@ def reference(tmp_path_factory):
 
 def crashed_run(run_dir, monkeypatch, config=None):
     """A run killed right after its first checkpoint (4 of 8 episodes)."""
-    original = Trainer.checkpoint
-
-    def checkpoint_then_die(self, *args):
-        original(self, *args)
-        raise Crash
-
-    monkeypatch.setattr(Trainer, "checkpoint", checkpoint_then_die)
-    with pytest.raises(Crash):
-        train(config or eight_episodes(), run_dir)
-    monkeypatch.setattr(Trainer, "checkpoint", original)
+    crash_after_first_checkpoint(monkeypatch, lambda: train(config or eight_episodes(), run_dir))
     return RunDir(run_dir)
 
 

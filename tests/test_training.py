@@ -18,8 +18,9 @@ from uav_marl.train.algorithms import ExplorationSchedule, build_model, update_c
 from uav_marl.train.algorithms.td3_model import ClippedAdam, ControllerWarmup, PaperTD3
 from uav_marl.train.config import load_train_config, make_train_config
 from uav_marl.train.envs import make_vec_env
+from uav_marl.train.learners import EpisodeRecorder
 from uav_marl.train.policy import TrainedPolicy, load_policy
-from uav_marl.train.runner import EpisodeRecorder, Trainer, load_run_model, resume, train
+from uav_marl.train.runner import Trainer, load_run_model, resume, train
 
 pytestmark = pytest.mark.slow
 

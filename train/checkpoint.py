@@ -34,7 +34,7 @@ import shutil
 import traceback
 import warnings
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +71,7 @@ __all__ = [
     "save_checkpoint",
     "sha256",
     "verify_checkpoint",
+    "write_checkpoint",
     "write_manifest",
 ]
 
@@ -86,7 +87,7 @@ them in state.json instead, and loading takes them from there."""
 
 
 @contextlib.contextmanager
-def _global_random_state_kept() -> Iterator[None]:
+def global_random_state_kept() -> Iterator[None]:
     """Building a template model seeds the global generators; put them back afterwards."""
     states = np.random.get_state(), torch.get_rng_state(), random.getstate()
     try:
@@ -126,7 +127,7 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
     pickled = _pickled_entries(path, data)
     algorithm = config.algorithm
     template_config = config if venv is not None else algorithm.prediction_config(config)  # e.g. no big buffer
-    with _global_random_state_kept():
+    with global_random_state_kept():
         template = build_model(template_config, make_vec_env(template_config))
     custom: dict[str, Any] = {}
     for key in pickled - set(SB3_STATE):
@@ -169,7 +170,7 @@ def _raised_in_torch_load(err: BaseException) -> bool:
                and "torch" in Path(frame.filename).parts for frame in traceback.extract_tb(err.__traceback__))
 
 
-def load_run(run_dir: str | os.PathLike) -> tuple[BaseAlgorithm, TrainConfig, dict[str, str]]:
+def load_run(run_dir: str | os.PathLike) -> tuple[Any, TrainConfig, dict[str, str]]:
     """The run's final model (or its latest valid checkpoint's), its config, and where the
     model came from ({"run", "model", "model_sha256", "episodes": training episodes behind it,
     "planned_episodes": the run's budget, "finished"}), verified and loaded without unpickling.
@@ -183,7 +184,7 @@ def load_run(run_dir: str | os.PathLike) -> tuple[BaseAlgorithm, TrainConfig, di
     source = {"run": str(run.path.resolve()), "model": str(model.path.relative_to(run.path)),
               "model_sha256": model.sha256, "episodes": model.episodes,
               "planned_episodes": config.run.episodes, "finished": model.finished}
-    return load_model(model.path, config, data=model.data), config, source
+    return config.algorithm.load_model(model.path, config, model.data), config, source
 
 
 # --- checkpoints --------------------------------------------------------------------------------------
@@ -251,24 +252,41 @@ def _restore_random_state(model: BaseAlgorithm, state: dict[str, Any]) -> None:
 
 def save_checkpoint(target: CheckpointDir, model: BaseAlgorithm, venv: VecEnv, trainer_state: dict[str, Any],
                     config: TrainConfig, run: RunDir) -> dict[str, str]:
+    """Write an SB3 run's checkpoint into `target` atomically (`write_checkpoint`); returns {file name: sha256}."""
+
+    def write_model(tmp: CheckpointDir) -> tuple[dict[str, Any], dict[str, Any]]:
+        model.save(tmp.model_file)
+        if config.algorithm.off_policy:
+            _save_replay_buffer(model, tmp.replay_buffer_file)
+        monitor = venv if isinstance(venv, VecMonitor) else None
+        state = {"env": capture_env_state(venv), "random": _random_state(model),
+                 "monitor": None if monitor is None else {"episode_count": monitor.episode_count},
+                 "sb3": {key: getattr(model, key, None) for key in SB3_STATE}}
+        return state, config.algorithm.checkpoint_document(model)
+
+    return write_checkpoint(target, trainer_state, config, run, write_model)
+
+
+CheckpointWriter = Callable[[CheckpointDir], tuple[dict[str, Any], dict[str, Any]]]
+"""Writes a framework's files into a checkpoint's staging folder; returns (its state for state.json
+and state.npz, entries of state.json beside it)."""
+
+
+def write_checkpoint(target: CheckpointDir, trainer_state: dict[str, Any], config: TrainConfig, run: RunDir,
+                     write_model: CheckpointWriter) -> dict[str, str]:
     """Write a checkpoint into `target` atomically; returns {file name: sha256}.
 
-    Besides the model and the simulators it keeps `config` and a copy of the run's metrics
-    files, so that a resume can check config.yaml and restore lost metrics rows.
+    `write_model` writes the framework's files (a model.zip at least) and returns its state; this
+    adds the trainer's state, `config` and a copy of the run's metrics files, so that a resume can
+    check config.yaml and restore lost metrics rows, then checksums every file and renames the
+    folder into place.
     """
     tmp = target.staging()
     shutil.rmtree(tmp.path, ignore_errors=True)
     tmp.path.mkdir(parents=True)
-    model.save(tmp.model_file)
-    if config.algorithm.off_policy:
-        _save_replay_buffer(model, tmp.replay_buffer_file)
-    monitor = venv if isinstance(venv, VecMonitor) else None
-    state = {"trainer": trainer_state, "env": capture_env_state(venv), "random": _random_state(model),
-             "monitor": None if monitor is None else {"episode_count": monitor.episode_count},
-             "sb3": {key: getattr(model, key, None) for key in SB3_STATE}}
-    data, arrays = encode_state(state)
-    document = {"format": FORMAT, "config": train_config_to_dict(config),
-                **config.algorithm.checkpoint_document(model), "state": data}
+    framework_state, entries = write_model(tmp)
+    data, arrays = encode_state({"trainer": trainer_state, **framework_state})
+    document = {"format": FORMAT, "config": train_config_to_dict(config), **entries, "state": data}
     with open(tmp.state_file, "w") as handle:
         json.dump(document, handle)
     np.savez(tmp.arrays_file, **arrays)

@@ -1,8 +1,10 @@
 """The training run: chunks of whole episodes, periodic evaluation, checkpoints, resume, Ctrl-C.
 
 Training proceeds in chunks of whole episodes (and whole training cycles), so every chunk
-boundary is a consistent point: all worlds have just reset and SB3 has just trained. Logs,
-evaluations and checkpoints happen there. Ctrl-C finishes the current chunk, checkpoints and
+boundary is a consistent point: all worlds have just reset and the learner has just trained. Logs,
+evaluations and checkpoints happen there. The framework's side of the run (environments, model,
+one chunk of training, what a checkpoint holds for it) is the `uav_marl.train.learners.Learner` that
+the run's algorithm builds. Ctrl-C finishes the current chunk, checkpoints and
 exits; a second Ctrl-C aborts at once (the last checkpoint stands).
 
 The run directory's layout and lock are `uav_marl.train.rundir.RunDir`'s. A resume trusts only
@@ -26,17 +28,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure as configure_sb3_logger
 from tqdm import tqdm
 
 from uav_marl.config import EVAL_SCENARIOS
-from uav_marl.env import episode_metrics_from
 from uav_marl.evaluation import run_episodes
+from uav_marl.policy import Policy
 from uav_marl.provenance import code_revision, package_versions
-from uav_marl.train.algorithms import build_model, learn_cadence
-from uav_marl.train.checkpoint import load_checkpoint, load_run, read_checkpoint_state, save_checkpoint
+from uav_marl.train.checkpoint import load_run, read_checkpoint_state
 from uav_marl.train.config import (
     TrainConfig,
     config_differences,
@@ -44,9 +42,8 @@ from uav_marl.train.config import (
     make_train_config,
     train_config_to_dict,
 )
-from uav_marl.train.envs import make_vec_env
+from uav_marl.train.learners import Learner
 from uav_marl.train.metrics_log import MetricsLog
-from uav_marl.train.policy import TrainedPolicy
 from uav_marl.train.rundir import RunDir, RunDirError, sha256
 
 logger = logging.getLogger(__name__)
@@ -60,36 +57,6 @@ def code_revisions(manifest: Mapping[str, Any]) -> list[str | None] | None:
     if "code_revision" not in manifest:
         return None
     return [manifest["code_revision"], *manifest.get("resumed_with_revisions", [])]
-
-
-class EpisodeRecorder(BaseCallback):
-    """Collects a row per finished training episode (one per world) and drives the progress bar."""
-
-    def __init__(self, agents_per_world: int, episode_offset: int, bar: tqdm | None) -> None:
-        super().__init__()
-        self.agents_per_world = agents_per_world
-        self.episodes = episode_offset
-        self.bar = bar
-        self.rows: list[dict[str, Any]] = []
-
-    def _on_step(self) -> bool:
-        infos = self.locals["infos"]
-        sigma = getattr(self.model, "exploration_sigma", math.nan)
-        for index in range(0, len(infos), self.agents_per_world):
-            metrics = infos[index].get("episode_metrics")
-            if metrics is None and "terminal_observation" in infos[index]:  # a gymnasium face's flat keys
-                metrics = episode_metrics_from(infos[index])
-            if metrics is not None:
-                self.episodes += 1
-                self.rows.append({"episode": self.episodes, "env_steps": self.num_timesteps,
-                                  "world": index // self.agents_per_world, "exploration_sigma": sigma, **metrics})
-        if self.bar is not None:
-            self.bar.update(len(infos))
-        return True
-
-    def pop_rows(self) -> list[dict[str, Any]]:
-        rows, self.rows = self.rows, []
-        return rows
 
 
 RESUMABLE_FIELDS = ("run.episodes", "run.progress", "run.keep_checkpoints")
@@ -254,45 +221,39 @@ class Trainer:
             logger.info(f"resuming {self.run_dir} from checkpoint {entry['name']}")
         cfg, run = self.config, self.config.run
         torch.set_num_threads(run.torch_threads)
-        venv = make_vec_env(cfg)
         if resume:
             checkpoint = self.run.checkpoint(entry["name"])
-            model = load_checkpoint(checkpoint, checkpoint_state, cfg, venv)
             state = checkpoint_state["trainer"]
+            learner = cfg.algorithm.learner(cfg, self.run, state["episodes"], checkpoint, checkpoint_state)
             self._record_resume_options()
         else:
             checkpoint = None
             self._start_fresh()
-            model, state = build_model(cfg, venv), self._fresh_state()
-        model.set_logger(configure_sb3_logger(str(self.run.tb_sb3_dir), ["tensorboard"]))
-        n_envs = venv.num_envs
-        chunk_steps = learn_cadence(cfg, n_envs)
+            state = self._fresh_state()
+            learner = cfg.algorithm.learner(cfg, self.run, 0)
+        chunk_steps, n_envs = learner.chunk_steps, learner.n_envs
         episodes_per_chunk = chunk_steps // cfg.env.episode.max_steps * run.num_worlds
         total_chunks = state.get("total_chunks") or math.ceil(run.episodes / episodes_per_chunk)
-        self.manifest.update(cfg.algorithm.manifest_entries(cfg, n_envs))
+        self.manifest.update(learner.manifest_entries())
         log = MetricsLog(self.run, checkpoint=checkpoint)
         if log.counts != state["rows"]:
             raise RuntimeError(f"metrics rows {log.counts} after restoring, checkpoint says {state['rows']}")  # a bug
         bar = tqdm(total=total_chunks * chunk_steps * n_envs, initial=state["chunk"] * chunk_steps * n_envs,
                    unit="step", desc=f"{run.algo}-{run.mode}", disable=not run.progress, dynamic_ncols=True)
-        recorder = EpisodeRecorder(cfg.agents_per_world, state["episodes"], bar)
         previous_handler = self._install_interrupt_handler()
         started = time.perf_counter() - state["wall_seconds"]
         try:
             while state["chunk"] < total_chunks and not self.interrupted:
-                # Each chunk is one SB3 learn() call; SB3's progress fraction restarts with every call,
-                # which is harmless while learning rates and clip ranges are constants, as here.
-                model.learn(chunk_steps * n_envs, reset_num_timesteps=False, callback=recorder, progress_bar=False)
+                rows = learner.learn(bar)
                 state["chunk"] += 1
-                state["episodes"] = recorder.episodes
+                state["episodes"] += len(rows)
                 state["wall_seconds"] = time.perf_counter() - started
-                rows = recorder.pop_rows()
                 for row in rows:
                     row["wall_seconds"] = state["wall_seconds"]
                 log.add("train", rows)
                 last = state["chunk"] == total_chunks
                 if state["episodes"] >= state["next_eval"] or last:
-                    eval_rows = self.evaluate(model, state, model.num_timesteps)
+                    eval_rows = self.evaluate(learner.policy(), state, learner.env_steps)
                     log.add("eval", eval_rows)
                     state["next_eval"] += run.eval_every_episodes
                     bar.set_postfix(episode=state["episodes"], eval_r_fair=f"{_mean(eval_rows, 'r_fair'):.1f}")
@@ -301,7 +262,7 @@ class Trainer:
                         last = True
                 if state["episodes"] >= state["next_checkpoint"] or last or self.interrupted:
                     state["rows"] = dict(log.counts)
-                    self.checkpoint(model, venv, state)
+                    self.checkpoint(learner, state)
                     state["next_checkpoint"] += run.checkpoint_every_episodes
         finally:
             if previous_handler is not None:
@@ -313,7 +274,7 @@ class Trainer:
                   f"Continue with: uav-marl train --resume {self.run_dir}")
             return self.run_dir
         final, partial = self.run.final_model, self.run.final_model_partial
-        model.save(partial)
+        learner.save(partial)
         with open(partial, "rb") as handle:
             os.fsync(handle.fileno())
         os.replace(partial, final)  # a reader never sees half a model
@@ -321,9 +282,8 @@ class Trainer:
         self.run.write_manifest(self.manifest)
         return self.run_dir
 
-    def evaluate(self, model: BaseAlgorithm, state: dict[str, Any], env_steps: int) -> list[dict[str, Any]]:
-        """Deterministic policy on eval-a and eval-b (fixed seeds) at the current point."""
-        policy = TrainedPolicy(model, self.config.run.mode, self.config.run.algo)
+    def evaluate(self, policy: Policy, state: dict[str, Any], env_steps: int) -> list[dict[str, Any]]:
+        """Deterministic `policy` on eval-a and eval-b (fixed seeds) at the current point."""
         rows = []
         for scenario in EVAL_SCENARIOS:
             episode_rows, _ = run_episodes(policy, self.config.env, scenario, self.config.run.eval_episodes)
@@ -332,17 +292,17 @@ class Trainer:
                              "env_steps": env_steps, "wall_seconds": state["wall_seconds"]})
         return rows
 
-    def checkpoint(self, model: BaseAlgorithm, venv: Any, state: dict[str, Any]) -> None:
+    def checkpoint(self, learner: Learner, state: dict[str, Any]) -> None:
         """Save a checkpoint, record it in the manifest, and drop the oldest beyond the limit."""
         name = RunDir.checkpoint_name(state["episodes"])
-        checksums = save_checkpoint(self.run.checkpoint(name), model, venv, dict(state), self.config, self.run)
+        checksums = learner.checkpoint(self.run.checkpoint(name), dict(state), self.run)
         digest = config_digest(self.config)
         entries = [e for e in self.manifest["checkpoints"] if e["name"] != name]
-        entries.append({"name": name, "episodes": state["episodes"], "env_steps": model.num_timesteps,
+        entries.append({"name": name, "episodes": state["episodes"], "env_steps": learner.env_steps,
                         "files": checksums, "config_sha256": digest})
         keep = self.config.run.keep_checkpoints
         dropped, self.manifest["checkpoints"] = entries[:-keep], entries[-keep:]
-        self.manifest["progress"] = {"episodes": state["episodes"], "env_steps": model.num_timesteps}
+        self.manifest["progress"] = {"episodes": state["episodes"], "env_steps": learner.env_steps}
         self.manifest["config_sha256"] = digest
         self.run.write_manifest(self.manifest)
         for entry in dropped:
@@ -382,7 +342,7 @@ def resume(run_dir: str | Path, **overrides: Any) -> Path:
     return Trainer.resume(run_dir, overrides).train(resume=True)
 
 
-def load_run_model(run_dir: str | Path) -> tuple[BaseAlgorithm, TrainConfig]:
+def load_run_model(run_dir: str | Path) -> tuple[Any, TrainConfig]:
     """The run's final model (or its latest valid checkpoint) and its config, verified."""
     model, config, _ = load_run(run_dir)
     return model, config

@@ -86,20 +86,27 @@ class UAVTask(TaskClass):
     Args:
         name: the task's name in BenchMARL's run names.
         config: the fields of `UAVTaskConfig` (missing ones take its defaults).
+        env_config: a whole `EnvConfig` in place of the parameters' few names (a training run's;
+            `config` may then give only ``seeding``).
+        record_episodes: the envs keep each finished episode's means (`UAVTorchRLEnv.pop_episode_metrics`).
 
     Raises:
         ConfigError: for an unknown parameter or a value the env config refuses.
     """
 
-    def __init__(self, name: str = "uavbs", config: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, name: str = "uavbs", config: Mapping[str, Any] | None = None,
+                 env_config: EnvConfig | None = None, record_episodes: bool = False) -> None:
         config = dict(config or {})
-        names = [f.name for f in dataclasses.fields(UAVTaskConfig)]
+        names = [f.name for f in dataclasses.fields(UAVTaskConfig)] if env_config is None else ["seeding"]
         unknown = [key for key in config if key not in names]
         if unknown:
             raise ConfigError(f"task parameters: unknown {unknown}; allowed: {', '.join(names)}"
                               f"{did_you_mean(str(unknown[0]), names)}")
+        if env_config is not None:
+            config["max_steps"] = env_config.episode.max_steps
         self.parameters = UAVTaskConfig(**config)
-        self.env_config = self.parameters.env_config()
+        self.env_config = self.parameters.env_config() if env_config is None else env_config
+        self.record_episodes = record_episodes
         super().__init__(name, dataclasses.asdict(self.parameters))
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
@@ -108,7 +115,7 @@ class UAVTask(TaskClass):
             raise ConfigError("actions: the UAV-BS task has continuous actions only (pick an algorithm of "
                               f"{', '.join(BENCHMARL_ALGORITHMS)})")
         return functools.partial(UAVTorchRLEnv, self.env_config, num_worlds=num_envs, seeding=self.parameters.seeding,
-                                 seed=seed, device=device)
+                                 seed=seed, device=device, record_episodes=self.record_episodes)
 
     def supports_continuous_actions(self) -> bool:
         return True

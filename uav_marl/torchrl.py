@@ -14,6 +14,13 @@ of D agents (TorchRL's multi-agent layout, as its PettingZoo wrapper builds it):
 | ``("uav", "info", "r_fair" / "sum_throughput_mbps")`` | (B, D) float32 | the world's R_fair and sum rate (Mbps) |
 | ``("uav", "info", "fair_share")`` | (B, D) float32 | each UAV's share of R_fair |
 
+With ``record_episodes=True`` each finished episode's means (reward, R_fair, sum throughput: the
+columns of a run's train.csv) wait in `pop_episode_metrics` until read, one dict per world.
+`get_sim_state` / `set_sim_state` keep everything the next steps depend on (the worlds with their
+generators, the current step, the running episode means) for exact checkpoints: after
+`set_sim_state` the next reset hands back the restored current step instead of drawing a new one,
+so a collector's ``reset()`` resumes the episode the checkpoint was taken in.
+
 Episodes end by truncation after ``episode.max_steps`` steps, never by termination; TorchRL's
 rollouts and collectors then reset the worlds whose ``"_reset"`` is set (``step_and_maybe_reset``),
 which is the whole batch, since all worlds start and end together (the worlds run in lockstep, so
@@ -48,6 +55,7 @@ from torchrl.envs import EnvBase
 
 from uav_marl.config import EnvConfig, is_integer, make_config
 from uav_marl.core import World, WorldStep
+from uav_marl.core.episode import EpisodeMetrics
 from uav_marl.core.observation import ObservationEncoder
 from uav_marl.core.state import state_layout
 from uav_marl.core.streams import SEEDINGS, Seeding
@@ -81,8 +89,14 @@ class Snapshot(NamedTuple):
 class Worlds:
     """One `World` of B worlds, seeded as `seeding` says (see the module docstring)."""
 
-    def __init__(self, config: EnvConfig, num_worlds: int, seeding: Seeding) -> None:
+    def __init__(self, config: EnvConfig, num_worlds: int, seeding: Seeding, record_episodes: bool = False) -> None:
         self.world = World(config, batch_size=num_worlds, seeding=seeding)
+        self.record_episodes = record_episodes
+        self.episode_metrics = EpisodeMetrics(config.metrics)
+        self.last_step: WorldStep | None = None
+        self.restored = False
+        """Whether the next reset hands back `last_step` (set by `set_state`) instead of drawing."""
+        self.finished: list[dict[str, float]] = []
 
     def reset(self, worlds: np.ndarray | None, seed: int | None) -> Snapshot:
         """Reset every world (`worlds`, a (B,) bool mask, must select all of them or be None).
@@ -93,10 +107,33 @@ class Worlds:
         if worlds is not None and not worlds.all():
             raise ValueError(f"_reset: got a reset of worlds {np.flatnonzero(worlds).tolist()} of "
                              f"{len(worlds)}; the worlds run in lockstep and reset together")
-        return self.snapshot(self.world.reset(seed=seed))
+        if self.restored and seed is None:
+            self.restored = False
+            return self.snapshot(self.last_step)
+        self.restored = False
+        self.episode_metrics.reset()
+        self.last_step = self.world.reset(seed=seed)
+        return self.snapshot(self.last_step)
 
     def step(self, actions: np.ndarray) -> Snapshot:
-        return self.snapshot(self.world.step(actions))
+        self.last_step = self.world.step(actions)
+        if not self.record_episodes:
+            return self.snapshot(self.last_step)
+        self.episode_metrics.add(self.last_step)
+        if self.last_step.truncated:
+            means = self.episode_metrics.means()
+            self.finished.extend({key: float(value[w]) for key, value in means.items()}
+                                 for w in range(self.world.batch_size))
+        return self.snapshot(self.last_step)
+
+    def state(self) -> dict[str, Any]:
+        """The worlds (with their generators), the current step and the running episode means."""
+        return {"world": self.world, "last_step": self.last_step, "episode_metrics": self.episode_metrics}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what `state` returned; the next reset without a seed hands back its current step."""
+        self.world, self.last_step, self.episode_metrics = state["world"], state["last_step"], state["episode_metrics"]
+        self.restored = True
 
     def snapshot(self, step: WorldStep) -> Snapshot:
         return Snapshot(step.observation, step.reward, self.world.state(step),
@@ -114,6 +151,7 @@ class UAVTorchRLEnv(EnvBase):
             with its own generators, seeded with seed + b).
         seed: if given, `set_seed(seed)` before the first reset.
         device: where the tensors live.
+        record_episodes: keep each finished episode's means for `pop_episode_metrics`.
         **overrides: config overrides (``wind="gust"``, ``channel__model="uma_av"``, ...).
 
     Raises:
@@ -122,14 +160,14 @@ class UAVTorchRLEnv(EnvBase):
 
     def __init__(self, config: EnvConfig | Mapping[str, Any] | str | None = None, num_worlds: int = 1,
                  seeding: Seeding = "batch", seed: int | None = None, device: torch.device | str = "cpu",
-                 **overrides: Any) -> None:
+                 record_episodes: bool = False, **overrides: Any) -> None:
         if seeding not in SEEDINGS:
             raise ValueError(f"seeding: got {seeding!r}; allowed: {', '.join(map(repr, SEEDINGS))}")
         if not is_integer(num_worlds) or num_worlds < 1:
             raise ValueError(f"num_worlds: got {num_worlds!r}; allowed: an integer >= 1")
         num_worlds = int(num_worlds)
         config = make_config(config, **overrides)
-        worlds = Worlds(config, num_worlds, seeding)
+        worlds = Worlds(config, num_worlds, seeding, record_episodes)
         super().__init__(device=device, batch_size=torch.Size([num_worlds]))
         self.config = config
         self.worlds = worlds
@@ -187,9 +225,9 @@ class UAVTorchRLEnv(EnvBase):
         truncated = torch.from_numpy(snapshot.truncated).to(device).unsqueeze(-1)
         terminated = torch.zeros_like(truncated)
         per_world = {"r_fair": snapshot.r_fair, "sum_throughput_mbps": snapshot.sum_throughput_mbps}
-        info = {key: self._tensor(value).unsqueeze(-1).expand(b, d) for key, value in per_world.items()}
+        info = {key: self._tensor(value).unsqueeze(-1).expand(b, d).contiguous() for key, value in per_world.items()}
         info["fair_share"] = self._tensor(snapshot.fair_share)
-        agent_truncated = truncated.unsqueeze(-1).expand(b, d, 1)
+        agent_truncated = truncated.unsqueeze(-1).expand(b, d, 1).contiguous()  # writable in place
         group = {"observation": self._tensor(snapshot.observation),
                  "info": TensorDict(info, batch_size=(b, d), device=device),
                  "done": agent_truncated, "terminated": torch.zeros_like(agent_truncated), "truncated": agent_truncated}
@@ -220,3 +258,19 @@ class UAVTorchRLEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self.pending_seed = check_seed(seed)
+
+    def pop_episode_metrics(self) -> list[dict[str, float]]:
+        """The means of every episode finished since the last call, one dict per world (in world
+        order, episode by episode): ``reward`` (the mean over agents), ``r_fair``, ``sum_throughput_mbps``."""
+        finished, self.worlds.finished = self.worlds.finished, []
+        return finished
+
+    def get_sim_state(self) -> dict[str, Any]:
+        """Everything the next steps depend on (worlds and generators, the current step, the episode
+        means so far, a pending seed), for exact checkpoints (`uav_marl.train.state_codec`)."""
+        return {**self.worlds.state(), "pending_seed": self.pending_seed}
+
+    def set_sim_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what `get_sim_state` returned (see the module docstring for the next reset)."""
+        self.worlds.set_state(state)
+        self.pending_seed = state["pending_seed"]

@@ -9,6 +9,8 @@ tables and reports, and what its wall-clock grows with (`CostBasis`).
 
 - `td3`: the paper's TD3 (`TD3`, `TD3Config`); its SB3 side, `PaperTD3`, in `td3_model`.
 - `ppo`: the paper's PPO (`PPO`, `PPOConfig`); its SB3 side, `PaperPPO`, in `ppo_model`.
+- `mappo`, `ippo`, `maddpg`, `masac`: BenchMARL's (`benchmarl`; the `marl` extra), trained by
+  `uav_marl.train.benchmarl_learner` on the TorchRL env.
 
 The modules named here import no torch: reading a config never loads it. A new algorithm (e.g.
 SAC) is a module beside these, imported and registered below (ARCHITECTURE.md has the recipe).
@@ -26,11 +28,15 @@ from uav_marl.train.algorithms.base import (
     learn_cadence,
     update_cadence,
 )
+from uav_marl.train.algorithms.benchmarl import IPPO, MADDPG, MAPPO, MASAC
 from uav_marl.train.algorithms.ppo import PPO, PPOConfig
 from uav_marl.train.algorithms.td3 import TD3, ExplorationSchedule, TD3Config
 
 ALGORITHMS.register("td3", TD3())
 ALGORITHMS.register("ppo", PPO())
+for _algorithm in (MAPPO(), IPPO(), MADDPG(), MASAC()):
+    ALGORITHMS.register(_algorithm.benchmarl_name, _algorithm)
+del _algorithm
 
 __all__ = [
     "ALGORITHMS", "PPO", "PRECISIONS", "TD3", "Algorithm", "CostBasis", "ExplorationSchedule", "OffPolicy",

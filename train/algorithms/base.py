@@ -21,10 +21,14 @@ from uav_marl.config import ConfigError, Registry
 from uav_marl.config.fields import Section
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.vec_env import VecEnv
 
     from uav_marl.train.config import TrainConfig
+    from uav_marl.train.learners import Learner
+    from uav_marl.train.rundir import CheckpointDir, RunDir
 
 Precision = Literal["fp32", "bf16"]
 """Arithmetic of the hidden-to-hidden layers in TD3's and PPO's gradient updates (``td3.precision``,
@@ -68,12 +72,15 @@ class Algorithm:
             ``"package.module:Class"`` (so that reading configs never loads torch).
         off_policy: whether it keeps a replay buffer (a checkpoint then holds it).
         presets: section overrides per training preset (``{"smoke": {"hidden_units": 32}}``).
+        framework: the library that trains it: 'sb3' (the runner's `SB3Learner` on `build`'s model)
+            or another whose algorithms override `learner` and `load_model` ('benchmarl').
     """
 
     section: ClassVar[type[Section]]
     model: ClassVar[type[BaseAlgorithm] | str]
     off_policy: ClassVar[bool] = False
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
+    framework: ClassVar[str] = "sb3"
 
     @property
     def key(self) -> str:
@@ -100,6 +107,20 @@ class Algorithm:
     def build(self, config: TrainConfig, venv: VecEnv) -> BaseAlgorithm:
         """The configured model on `venv`, seeded with ``run.seed``."""
         raise NotImplementedError
+
+    def learner(self, config: TrainConfig, run: RunDir, episodes: int, checkpoint: CheckpointDir | None = None,
+                state: dict[str, Any] | None = None) -> Learner:
+        """What the trainer drives for a run of `config` in `run`: fresh, or loaded from `checkpoint`
+        (its state from `read_checkpoint_state`) after `episodes` training episodes. By default an
+        `SB3Learner` on `build`'s model (imported here: torch and SB3 load only when a run trains)."""
+        learners = importlib.import_module("uav_marl.train.learners")
+        return learners.SB3Learner(config, run, episodes, checkpoint, state)
+
+    def load_model(self, path: Path, config: TrainConfig, data: bytes) -> Any:
+        """A run's saved model (`data`, the bytes of `path`, checked already) for prediction: what
+        `TrainedPolicy` acts with (``predict``), `gradient_updates` counts and whose
+        ``num_timesteps`` are its environment steps. By default SB3's, loaded without unpickling."""
+        return importlib.import_module("uav_marl.train.checkpoint").load_model(path, config, data=data)
 
     def cycle(self, config: TrainConfig, n_envs: int) -> int:
         """Vector steps of one collect-and-train cycle (the runner's chunks are whole episodes and

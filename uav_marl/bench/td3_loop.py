@@ -39,8 +39,9 @@ from uav_marl.train import checkpoint
 from uav_marl.train.algorithms.td3_model import PaperTD3
 from uav_marl.train.config import TrainConfig, make_train_config
 from uav_marl.train.flat_update import FlatTD3Update
+from uav_marl.train.learners import EpisodeRecorder
 from uav_marl.train.metrics_log import MetricsLog
-from uav_marl.train.runner import EpisodeRecorder, Trainer
+from uav_marl.train.runner import Trainer
 
 FAST_TD3 = {"td3__precision": "bf16", "td3__fused_optimizer": True, "td3__flush_denormal": True}
 """The fast update path (flat bf16 update, fused Adam, subnormals flushed)."""

@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from uav_marl.config import ConfigError, UniqueKeyLoader, did_you_mean, unique_pairs
+from uav_marl.train.algorithms import ALGORITHMS
 from uav_marl.train.config import (
     TrainConfig,
     make_train_config,
@@ -68,6 +69,22 @@ def _long(arms: Sequence[str], name: str) -> dict[str, Any]:
             "arms": {arm: four[arm] for arm in arms},
             "compare": [pair for pair in _COMPARE_4 if set(pair) <= set(arms)]}
 
+CTDE_ARMS = ("mappo", "ippo", "maddpg", "masac")
+"""BenchMARL's algorithms in the ``marl`` study: each arm is named after its algorithm."""
+
+
+def _marl() -> dict[str, Any]:
+    """BenchMARL's four beside comparison's four arms, at the quick budget; comparison's arms are its
+    own configs, so ``--reuse`` of a comparison study copies them and only the CTDE arms train."""
+    arms = {**_four_arms(td3_update_to_data=0.25, ppo_batch_size=512),
+            **{algo: {"run": {"framework": "benchmarl", "algo": algo, "mode": "shared"}} for algo in CTDE_ARMS}}
+    compare = [["mappo", "ippo"], ["mappo", "ppo_shared"], ["ippo", "ppo_shared"], ["maddpg", "td3_shared"],
+               ["mappo", "td3_centralized"], ["maddpg", "td3_centralized"], ["masac", "td3_centralized"],
+               ["maddpg", "masac"]]
+    return {"name": "marl", "train_preset": "quick", "seeds": [0, 1, 2, 3, 4], "overrides": {}, "arms": arms,
+            "compare": compare}
+
+
 STUDY_PRESETS: dict[str, dict[str, Any]] = {
     "comparison": {
         "name": "comparison", "train_preset": "quick", "seeds": [0, 1, 2, 3, 4],
@@ -88,6 +105,7 @@ STUDY_PRESETS: dict[str, dict[str, Any]] = {
     },
     "long": _long(["td3_centralized", "ppo_centralized", "td3_shared", "ppo_shared"], "long"),
     "long_centralized": _long(["td3_centralized", "ppo_centralized"], "long_centralized"),
+    "marl": _marl(),
     "smoke": {
         "name": "smoke", "train_preset": "smoke", "seeds": [0, 1], "overrides": {},
         "arms": {"td3": {"run": {"algo": "td3"}}, "ppo": {"run": {"algo": "ppo"}}},
@@ -102,7 +120,9 @@ with SB3's fp32 update against the bf16 update with fused Adam, 5 seeds; its fp3
 ``long``: comparison's four arms at the paper's claim point, 10^4 episodes, with the paper's
 uniform TD3 warm-up and TD3's exact flat fp32 update (about 12 h on 2 cores). ``long_centralized``: its
 centralized pair, run first; ``long`` then starts with ``--reuse`` of it and trains the shared pair
-only. ``smoke``: seconds, for tests."""
+only. ``marl``: BenchMARL's MAPPO, IPPO, MADDPG and MASAC (parameter-shared actors; centralized
+critics but IPPO's) beside comparison's four arms, quick budget, paper wind, 5 seeds; start it with
+``--reuse`` of a comparison study so that only the CTDE arms train. ``smoke``: seconds, for tests."""
 
 
 @dataclass(frozen=True)
@@ -136,14 +156,21 @@ class StudySpec:
     compare: tuple[tuple[str, str], ...]
 
     def arm_config(self, arm: str, seed: int) -> TrainConfig:
-        """The resolved TrainConfig of `arm` at `seed` (progress bars off: the study has one)."""
+        """The resolved TrainConfig of `arm` at `seed` (progress bars off: the study has one).
+
+        An arm's ``run.framework`` (e.g. ``run: {framework: benchmarl, algo: mappo}``) names the library
+        of its algorithm; it is checked against the algorithm's and is not part of the config (the
+        algorithm's name says it)."""
         base = train_config_to_dict(make_train_config(self.train_preset))
         data = merge_nested(merge_nested(base, self.overrides), self.arms[arm])
         data = merge_nested(data, {"run": {"seed": seed, "progress": False}})
+        framework = data["run"].pop("framework", None)
         try:
-            return train_config_from_dict(data)
+            config = train_config_from_dict(data)
+            check_framework(framework, config)
         except ConfigError as err:
             raise ConfigError(f"study '{self.name}', arm '{arm}': {err}") from err
+        return config
 
     def grid(self) -> list[tuple[str, int]]:
         """Every (arm, seed), seed by seed (every arm of a seed before the next seed), so that a
@@ -158,6 +185,21 @@ class StudySpec:
         return {"name": self.name, "train_preset": self.train_preset, "seeds": list(self.seeds),
                 "overrides": dict(self.overrides), "arms": {k: dict(v) for k, v in self.arms.items()},
                 "compare": [list(pair) for pair in self.compare]}
+
+
+def check_framework(framework: Any, config: TrainConfig) -> None:
+    """Raise a one-line ConfigError unless `framework` (None: not given) is the library that trains
+    ``config.run.algo``."""
+    if framework is None:
+        return
+    frameworks = sorted({algorithm.framework for algorithm in ALGORITHMS.values()})
+    if framework not in frameworks:
+        raise ConfigError(f"run.framework: got {framework!r}; allowed: {', '.join(map(repr, frameworks))}"
+                          f"{did_you_mean(str(framework), frameworks)}")
+    if framework != config.algorithm.framework:
+        theirs = [name for name, algorithm in ALGORITHMS.items() if algorithm.framework == framework]
+        raise ConfigError(f"run.framework: got {framework!r}, but run.algo {config.run.algo!r} is trained by "
+                          f"{config.algorithm.framework!r}; {framework!r} trains {', '.join(theirs)}")
 
 
 def _require(condition: bool, message: str) -> None:

@@ -105,7 +105,10 @@ def test_resume_after_a_crash_trains_exactly_as_the_uninterrupted_run(algo, tmp_
     config = smoke(algo, run__episodes=6)
     train(config, tmp_path / "reference")
     crash_after_first_checkpoint(monkeypatch, lambda: train(config, tmp_path / "crashed"))
-    resume(tmp_path / "crashed")
+    if algo == "mappo":  # in a fresh process, as after a kill
+        run_cli("train", "--resume", str(tmp_path / "crashed"))
+    else:
+        resume(tmp_path / "crashed")
     for kind in ("train", "eval"):
         pd.testing.assert_frame_equal(metrics(tmp_path / "crashed", kind), metrics(tmp_path / "reference", kind))
     final = [read_model_zip(RunDir(tmp_path / run).final_model)[1]["policy"] for run in ("reference", "crashed")]
@@ -151,7 +154,9 @@ def test_a_study_arm_names_its_framework_and_algorithm_with_nested_overrides():
 def test_a_model_file_with_a_pickled_object_is_refused_unloaded(tmp_path):
     forged = tmp_path / "model.zip"
     with zipfile.ZipFile(forged, "w") as archive:
-        archive.writestr("info.json", json.dumps({"format": "uav-marl-benchmarl/1"}))
+        archive.writestr("info.json", json.dumps({"format": "uav-marl-benchmarl/1", "algorithm": "mappo",
+                                                  "env_steps": 0, "gradient_updates": 0, "frames": 0,
+                                                  "exploration_anneal_frames": None}))
         buffer = io.BytesIO()
         torch.save({"weights": Crash()}, buffer)  # an object torch.load(weights_only=True) refuses
         archive.writestr("policy.pt", buffer.getvalue())
@@ -204,3 +209,33 @@ def test_the_marl_study_is_benchmarls_four_beside_the_comparison_arms_it_reuses(
         assert config.run.algo == algo and config.run.mode == "shared" and config.run.episodes == 960
         assert config.env == by_key["ppo_shared/seed_0"].env  # the paper's wind, the quick preset's env
     assert ("mappo", "ippo") in marl.compare and ("mappo", "ppo_shared") in marl.compare
+
+
+def test_a_rollout_that_does_not_divide_the_episode_trains_whole_chunks(tmp_path):
+    """n_steps 5 of 16-step episodes: one chunk is lcm(16, 5) = 80 steps, 10 episodes of 2 worlds,
+    past the budget of 4, as an SB3 run's last chunk goes past it; BenchMARL's collector lasts it."""
+    config = smoke("mappo", mappo__n_steps=5, mappo__minibatch_size=4)
+    train(config, tmp_path / "run")
+    assert len(metrics(tmp_path / "run", "train")) == 10 and RunDir(tmp_path / "run").finished()
+
+
+def test_off_policy_settings_that_cannot_train_as_meant_are_caught_before_the_run():
+    with pytest.raises(ConfigError, match=re.escape("maddpg.warmup_steps: got 64; allowed: fewer than the run's 64")):
+        smoke("maddpg", maddpg__warmup_steps=64)
+    with pytest.raises(ConfigError, match=re.escape("maddpg.exploration_end: got 0.9; allowed: at most")):
+        smoke("maddpg", maddpg__exploration_end=0.9)
+    with pytest.raises(ConfigError, match=re.escape("masac.min_alpha: got 2; allowed: at most masac.max_alpha = 1")):
+        smoke("masac", masac__min_alpha=2.0, masac__max_alpha=1.0)
+    with pytest.raises(ConfigError, match=re.escape("masac.max_alpha: got 0")):
+        smoke("masac", masac__max_alpha=0.0)
+    with pytest.warns(UserWarning, match=re.escape("masac.update_to_data = 0.01 realised as 0.03125")):
+        smoke("masac", masac__update_to_data=0.01)
+
+
+def test_an_extended_run_keeps_the_exploration_schedule_it_started_with(tmp_path):
+    """As an extended TD3 run does: MADDPG's noise anneals over a third of the budget it started with
+    (4 episodes: 64 frames, 21 of them), not of the new one."""
+    train(smoke("maddpg"), tmp_path / "run")
+    resume(tmp_path / "run", run__episodes=8)
+    info, _ = read_model_zip(RunDir(tmp_path / "run").final_model)
+    assert info["exploration_anneal_frames"] == 21 and info["frames"] == 128

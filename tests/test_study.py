@@ -423,7 +423,7 @@ def _stop_ray_head(temp_dir: Path, port: int) -> None:
 def test_train_config_round_trip_of_every_comparison_arm():
     for trial in load_spec("comparison").trials()[:4]:
         assert spec_from_dict({"arms": {"a": train_config_to_dict(trial.config)}}).trials()[0].config == trial.config
-    assert set(STUDY_PRESETS) == {"comparison", "paper", "td3_update", "long", "long_centralized", "smoke"}
+    assert set(STUDY_PRESETS) == {"comparison", "paper", "td3_update", "long", "long_centralized", "marl", "smoke"}
     # td3_update's fp32 arm is comparison's td3_centralized, so `--reuse` finds its trials.
     precision = {t.arm: t.config for t in load_spec("td3_update").trials() if t.seed == 0}
     comparison = {t.arm: t.config for t in load_spec("comparison").trials() if t.seed == 0}

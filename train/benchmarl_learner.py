@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.models import MlpConfig
+from benchmarl.utils import seed_everything
 from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import EnvBase, TransformedEnv
@@ -58,11 +59,20 @@ FORMAT = "uav-marl-benchmarl/1"
 """Written into model.zip's info.json."""
 
 
+def planned_frames(config: TrainConfig) -> int:
+    """Frames (world steps) of the whole run: the trainer's chunks, each of whole episode rounds and
+    whole batches, cover the budget (the last one may go past it, as an SB3 run's does), and BenchMARL's
+    collector stops at its total."""
+    chunk = learn_cadence(config, config.run.num_worlds)
+    episodes_per_chunk = chunk // config.env.episode.max_steps * config.run.num_worlds
+    return math.ceil(config.run.episodes / episodes_per_chunk) * chunk * config.run.num_worlds
+
+
 def experiment_config(config: TrainConfig, folder: str) -> ExperimentConfig:
     """BenchMARL's experiment config for a run of `config` (BenchMARL's YAML defaults, then the run's)."""
     algorithm, run = config.algorithm, config.run
     settings = algorithm.settings(config)
-    frames = config.rounds * run.num_worlds * config.env.episode.max_steps
+    frames = planned_frames(config)
     per_batch = algorithm.frames_per_batch(config)
     values: dict[str, Any] = {
         "sampling_device": "cpu", "train_device": "cpu", "buffer_device": "cpu", "share_policy_params": True,
@@ -117,17 +127,24 @@ def _write_model_zip(path: Path, info: dict[str, Any], tensors: dict[str, Any]) 
             archive.writestr(f"{name}.pt", _torch_bytes(value))
 
 
-def read_model_zip(path: Path, data: bytes | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(info.json, {name: torch state}) of a model.zip this module wrote; anything else is a
+INFO_KEYS = ("algorithm", "env_steps", "gradient_updates", "frames", "exploration_anneal_frames")
+"""What model.zip's info.json holds beside its format."""
+
+
+def read_model_zip(path: Path, data: bytes | None = None,
+                   names: tuple[str, ...] = ("policy",)) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(info.json, {name: torch state} of the `names` it holds) of a model.zip this module wrote
+    (prediction reads the policy alone, not a checkpoint's replay buffer); anything else is a
     one-line CheckpointError, and nothing in it is unpickled (``torch.load(weights_only=True)``)."""
     not_ours = f"{path}: not a BenchMARL model this project wrote"
     try:
         with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as archive:
             info = json.loads(archive.read("info.json").decode())
-            if not isinstance(info, dict) or info.get("format") != FORMAT:
+            if not isinstance(info, dict) or info.get("format") != FORMAT or not set(INFO_KEYS) <= set(info):
                 raise CheckpointError(f"{not_ours} (info.json is not in format {FORMAT})")
-            tensors = {Path(name).stem: torch.load(io.BytesIO(archive.read(name)), weights_only=True)
-                       for name in archive.namelist() if name.endswith(".pt")}
+            held = set(archive.namelist())
+            tensors = {name: torch.load(io.BytesIO(archive.read(f"{name}.pt")), weights_only=True)
+                       for name in names if f"{name}.pt" in held}
     except CheckpointError:
         raise
     except (zipfile.BadZipFile, KeyError, OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
@@ -160,7 +177,8 @@ class BenchMARLModel:
 
     def predict(self, observation: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
         """Actions (N, 2) for N = B x D observations (N, obs_dim), the UAVs of a world consecutive."""
-        obs = torch.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(-1, self.n_uavs, observation.shape[-1])
+        observation = np.asarray(observation, dtype=np.float32)
+        obs = torch.as_tensor(observation).reshape(-1, self.n_uavs, observation.shape[-1])
         batch = obs.shape[0]
         agents = TensorDict({"observation": obs}, batch_size=[batch, self.n_uavs])
         data = TensorDict({GROUP: agents}, batch_size=[batch])
@@ -207,12 +225,14 @@ class BenchMARLLearner:
         self.frames_per_batch = config.algorithm.frames_per_batch(config)
         self.episodes = episodes
         self.gradient_updates = 0
-        if checkpoint is not None:
+        if checkpoint is None:
+            seed_everything(config.run.seed)  # as BenchMARL's Experiment.run does before its first batch
+        else:
             self._load(checkpoint, state)
         self.batches = iter(self.experiment.collector)
 
     def _load(self, checkpoint: CheckpointDir, state: dict[str, Any]) -> None:
-        info, tensors = read_model_zip(checkpoint.model_file)
+        info, tensors = read_model_zip(checkpoint.model_file, names=("policy", "experiment", "optimizers"))
         missing = {"experiment", "optimizers"} - set(tensors)
         if missing:
             raise CheckpointError(f"{checkpoint.model_file}: not a checkpoint's model "
@@ -224,6 +244,9 @@ class BenchMARLLearner:
                 optimizer.load_state_dict(tensors["optimizers"][group][name])
         experiment.policy.load_state_dict(tensors["policy"])
         self.gradient_updates = int(info["gradient_updates"])
+        layer = self._explore_layer(GROUP)
+        if info["exploration_anneal_frames"] is not None:  # a run extended on resume keeps its schedule
+            layer.annealing_num_steps = info["exploration_anneal_frames"]
         self.env.set_sim_state(state["env"])
         experiment.collector.reset()  # the restored current step: the checkpoint's episode continues
         _restore_random_state(state["random"])
@@ -284,8 +307,10 @@ class BenchMARLLearner:
         return TrainedPolicy(model, self.config.run.mode, self.config.run.algo)
 
     def _info(self) -> dict[str, Any]:
+        anneal = getattr(self._explore_layer(GROUP), "annealing_num_steps", None)
         return {"algorithm": self.config.algorithm.benchmarl_name, "env_steps": self.env_steps,
-                "gradient_updates": self.gradient_updates, "frames": int(self.experiment.total_frames)}
+                "gradient_updates": self.gradient_updates, "frames": int(self.experiment.total_frames),
+                "exploration_anneal_frames": anneal}
 
     def checkpoint(self, target: CheckpointDir, trainer_state: dict[str, Any], run: RunDir) -> dict[str, str]:
         experiment = self.experiment
@@ -302,6 +327,11 @@ class BenchMARLLearner:
 
     def save(self, path: Path) -> None:
         _write_model_zip(path, self._info(), {"policy": self.experiment.policy.state_dict()})
+
+    def close(self) -> None:
+        """Close BenchMARL's collector and envs and remove its experiment folder."""
+        self.experiment.close()
+        self.folder.cleanup()
 
     def manifest_entries(self) -> dict[str, Any]:
         entries = self.config.algorithm.manifest_entries(self.config, self.n_envs)

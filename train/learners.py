@@ -62,6 +62,9 @@ class Learner(Protocol):
     def manifest_entries(self) -> dict[str, Any]:
         """What the run's manifest records about this learner (e.g. the realised update cadence)."""
 
+    def close(self) -> None:
+        """Release the framework's environments and files (the run is over or was interrupted)."""
+
 
 class EpisodeRecorder(BaseCallback):
     """Collects a row per finished training episode (one per world) and drives the progress bar."""
@@ -141,3 +144,6 @@ class SB3Learner:
 
     def manifest_entries(self) -> dict[str, Any]:
         return self.config.algorithm.manifest_entries(self.config, self.n_envs)
+
+    def close(self) -> None:
+        self.venv.close()

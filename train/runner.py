@@ -240,6 +240,22 @@ class Trainer:
             raise RuntimeError(f"metrics rows {log.counts} after restoring, checkpoint says {state['rows']}")  # a bug
         bar = tqdm(total=total_chunks * chunk_steps * n_envs, initial=state["chunk"] * chunk_steps * n_envs,
                    unit="step", desc=f"{run.algo}-{run.mode}", disable=not run.progress, dynamic_ncols=True)
+        try:
+            finished = self._run_chunks(learner, state, log, bar, total_chunks, stop)
+        finally:
+            learner.close()
+        if not finished:
+            return self.run_dir
+        final = self.run.final_model
+        self.manifest.update(finished=True, final_model={"file": final.name, "sha256": sha256(final)})
+        self.run.write_manifest(self.manifest)
+        return self.run_dir
+
+    def _run_chunks(self, learner: Learner, state: dict[str, Any], log: MetricsLog, bar: tqdm, total_chunks: int,
+                    stop: StopRule | None) -> bool:
+        """Train, evaluate and checkpoint chunk by chunk; write the final model. False: interrupted
+        (a checkpoint was saved)."""
+        run = self.config.run
         previous_handler = self._install_interrupt_handler()
         started = time.perf_counter() - state["wall_seconds"]
         try:
@@ -272,15 +288,13 @@ class Trainer:
         if self.interrupted:
             logger.warning(f"interrupted after {state['episodes']} episodes; checkpoint saved. "
                   f"Continue with: uav-marl train --resume {self.run_dir}")
-            return self.run_dir
+            return False
         final, partial = self.run.final_model, self.run.final_model_partial
         learner.save(partial)
         with open(partial, "rb") as handle:
             os.fsync(handle.fileno())
         os.replace(partial, final)  # a reader never sees half a model
-        self.manifest.update(finished=True, final_model={"file": final.name, "sha256": sha256(final)})
-        self.run.write_manifest(self.manifest)
-        return self.run_dir
+        return True
 
     def evaluate(self, policy: Policy, state: dict[str, Any], env_steps: int) -> list[dict[str, Any]]:
         """Deterministic `policy` on eval-a and eval-b (fixed seeds) at the current point."""

@@ -15,8 +15,13 @@ Where the paper's PPO or TD3 has the same knob, the default is the paper's, so t
 from the project's PPO/TD3 arms in its algorithm, not in its settings: the learning rates (3e-5 for
 the on-policy pair, 3e-4 for the off-policy pair, where BenchMARL has 5e-5 for all), GAE lambda
 0.95 (BenchMARL 0.9), the value-loss weight 0.5 (1.0), ten passes over each rollout, the gradient
-clip (0.5 on-policy, 1.0 off-policy; BenchMARL 5), TD3's buffer, batch, Polyak coefficient and
-update-to-data ratio. The rest are BenchMARL's defaults: its MLPs (Tanh), Adam eps 1e-6, MADDPG's
+clip (0.5 on-policy, 1.0 off-policy; BenchMARL 5), TD3's buffer, batch, warm-up, Polyak
+coefficient and update-to-data ratio. A frame (one world step: every UAV's transition) is counted
+as the centralized TD3 and PPO arms count a transition, so on the quick preset MADDPG and MASAC
+make the 61,440 updates of 256 joint transitions that centralized TD3 makes (shared TD3 makes as
+many, of 256 single-UAV transitions, at a third of the ratio per UAV transition) and MAPPO and
+IPPO the 40 minibatch updates of 512 frames per rollout of centralized PPO (shared PPO: 40 of
+1,536 single-UAV transitions). The rest are BenchMARL's defaults: its MLPs (Tanh), Adam eps 1e-6, MADDPG's
 exploration noise (0.8 -> 0.01 over a third of the run), MASAC's entropy tuning.
 
 The modules named here import no torch or BenchMARL: reading a config never loads them.
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
@@ -164,7 +170,7 @@ class MASACConfig(BenchMARLOffPolicySection):
     """Initial entropy coefficient."""
     min_alpha: float | None = bounded(None, ge=0.0)
     """Lower clamp of the entropy coefficient (None: none)."""
-    max_alpha: float | None = bounded(None, ge=0.0)
+    max_alpha: float | None = bounded(None, gt=0.0)
     """Upper clamp (None: none)."""
     fixed_alpha: bool = False
     """Keep alpha at alpha_init."""
@@ -272,7 +278,8 @@ class BenchMARLOffPolicy(BenchMARLAlgorithm):
 
     off_policy = True
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {
-        "quick": {"buffer_size": 250_000, "warmup_steps": 8_192, "update_to_data": 0.25},  # TD3's quick settings
+        # centralized TD3's quick settings, counted per frame as it counts per (joint) transition
+        "quick": {"buffer_size": 250_000, "warmup_steps": 8_192, "update_to_data": 0.25},
         "smoke": {"hidden_layers": 2, "hidden_units": 32, "buffer_size": 2_000, "batch_size": 32, "warmup_steps": 32},
     }
 
@@ -284,11 +291,28 @@ class BenchMARLOffPolicy(BenchMARLAlgorithm):
         return max(1, round(self.settings(config).update_to_data * self.frames_per_batch(config)))
 
     def check(self, config: TrainConfig) -> None:
+        """The buffer holds a batch, the warm-up ends before the run does, the noise decreases,
+        alpha's clamps are in order, and the update ratio is realised within 10% (else a warning)."""
         super().check(config)
         settings, key = self.settings(config), self.key
         if settings.buffer_size < settings.batch_size:
             raise ConfigError(f"{key}.buffer_size: got {settings.buffer_size}; allowed: at least {key}.batch_size = "
                               f"{settings.batch_size}")
+        frames = config.rounds * config.run.num_worlds * config.env.episode.max_steps
+        if settings.warmup_steps >= frames:
+            raise ConfigError(f"{key}.warmup_steps: got {settings.warmup_steps}; allowed: fewer than the run's "
+                              f"{frames} frames, or every action is random (lower it or raise run.episodes)")
+        if getattr(settings, "exploration_end", 0.0) > getattr(settings, "exploration_start", 0.0):
+            raise ConfigError(f"{key}.exploration_end: got {settings.exploration_end:g}; allowed: at most "
+                              f"{key}.exploration_start = {settings.exploration_start:g} (the noise anneals down)")
+        low, high = getattr(settings, "min_alpha", None), getattr(settings, "max_alpha", None)
+        if low is not None and high is not None and low > high:
+            raise ConfigError(f"{key}.min_alpha: got {low:g}; allowed: at most {key}.max_alpha = {high:g}")
+        achieved = self.optimizer_steps(config) / self.frames_per_batch(config)
+        if abs(achieved - settings.update_to_data) > 0.1 * settings.update_to_data:
+            warnings.warn(f"{key}.update_to_data = {settings.update_to_data:g} realised as {achieved:g} "
+                          f"({self.optimizer_steps(config)} updates per batch of {self.frames_per_batch(config)} "
+                          "frames)", stacklevel=2)
 
     def cost_basis(self, config: TrainConfig) -> CostBasis:
         frames = config.rounds * config.run.num_worlds * config.env.episode.max_steps
@@ -296,7 +320,8 @@ class BenchMARLOffPolicy(BenchMARLAlgorithm):
                          "gradient updates")
 
     def warmup_note(self, config: TrainConfig) -> str | None:
-        return f"{self.settings(config).warmup_steps} frames of uniform random actions"
+        return (f"{self.settings(config).warmup_steps} frames of uniform random actions (TorchRL rounds them up to "
+                "whole batches)")
 
     def run_settings(self, config: TrainConfig) -> str:
         s = self.settings(config)

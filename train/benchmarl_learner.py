@@ -28,7 +28,6 @@ import dataclasses
 import io
 import json
 import math
-import random
 import tempfile
 import zipfile
 from importlib.metadata import version
@@ -50,7 +49,12 @@ from uav_marl.benchmarl import BENCHMARL_ALGORITHMS, UAVTask
 from uav_marl.policy import Policy
 from uav_marl.torchrl import GROUP, UAVTorchRLEnv
 from uav_marl.train.algorithms import learn_cadence
-from uav_marl.train.checkpoint import global_random_state_kept, write_checkpoint
+from uav_marl.train.checkpoint import (
+    global_random_state,
+    global_random_state_kept,
+    restore_global_random_state,
+    write_checkpoint,
+)
 from uav_marl.train.config import TrainConfig
 from uav_marl.train.policy import TrainedPolicy
 from uav_marl.train.rundir import CheckpointDir, CheckpointError, RunDir
@@ -156,16 +160,6 @@ def read_model_zip(path: Path, data: bytes | None = None,
     return info, tensors
 
 
-def _random_state() -> dict[str, Any]:
-    return {"numpy": np.random.get_state(), "torch": torch.get_rng_state(), "python": random.getstate()}
-
-
-def _restore_random_state(state: dict[str, Any]) -> None:
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    random.setstate(state["python"])
-
-
 class BenchMARLModel:
     """A BenchMARL policy acting deterministically, with what `TrainedPolicy` and the final evaluation
     read of a model: ``predict`` on each UAV's observation (shared mode's layout), ``num_timesteps``
@@ -249,7 +243,7 @@ class BenchMARLLearner:
             layer.annealing_num_steps = info["exploration_anneal_frames"]
         self.env.set_sim_state(state["env"])
         experiment.collector.reset()  # the restored current step: the checkpoint's episode continues
-        _restore_random_state(state["random"])
+        restore_global_random_state(state["random"])
 
     @property
     def env_steps(self) -> int:
@@ -321,7 +315,7 @@ class BenchMARLLearner:
             _write_model_zip(tmp.model_file, self._info(), {"policy": experiment.policy.state_dict(),
                                                             "experiment": experiment.state_dict(),
                                                             "optimizers": optimizers})
-            return {"env": self.env.get_sim_state(), "random": _random_state()}, {}
+            return {"env": self.env.get_sim_state(), "random": global_random_state()}, {}
 
         return write_checkpoint(target, trainer_state, self.config, run, write_model)
 

@@ -238,15 +238,24 @@ def _load_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
         raise CheckpointError(f"{not_ours} ({npz_problem(err)})") from None
 
 
-def _random_state(model: BaseAlgorithm) -> dict[str, Any]:
-    return {"numpy": np.random.get_state(), "torch": torch.get_rng_state(), "python": random.getstate(),
-            "action_space": model.action_space.np_random.bit_generator.state}
+def global_random_state() -> dict[str, Any]:
+    """The global generators of numpy, torch and Python (every framework's checkpoint keeps them)."""
+    return {"numpy": np.random.get_state(), "torch": torch.get_rng_state(), "python": random.getstate()}
 
 
-def _restore_random_state(model: BaseAlgorithm, state: dict[str, Any]) -> None:
+def restore_global_random_state(state: dict[str, Any]) -> None:
+    """Put back what `global_random_state` returned."""
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
     random.setstate(state["python"])
+
+
+def _random_state(model: BaseAlgorithm) -> dict[str, Any]:
+    return {**global_random_state(), "action_space": model.action_space.np_random.bit_generator.state}
+
+
+def _restore_random_state(model: BaseAlgorithm, state: dict[str, Any]) -> None:
+    restore_global_random_state(state)
     model.action_space.np_random.bit_generator.state = state["action_space"]
 
 

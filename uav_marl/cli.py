@@ -589,7 +589,18 @@ class StudyReportCommand:
     """Final-evaluation episodes per trial and scenario (cached in each trial)."""
 
 
-STUDY_COMMANDS = {"run": StudyRunCommand, "resume": StudyResumeCommand, "report": StudyReportCommand}
+@dataclass
+class StudyArchiveCommand:
+    """Copy a study's finished trials, without checkpoints, into a small directory to commit and --reuse."""
+
+    dir: tyro.conf.Positional[Path]
+    """The study directory (it may be running)."""
+    out: tyro.conf.Positional[Path]
+    """The archive: a new or empty directory, or an archive of the same study (newly finished trials are added)."""
+
+
+STUDY_COMMANDS = {"run": StudyRunCommand, "resume": StudyResumeCommand, "report": StudyReportCommand,
+                  "archive": StudyArchiveCommand}
 
 
 def _study(argv: Sequence[str]) -> int:
@@ -600,6 +611,7 @@ def _study(argv: Sequence[str]) -> int:
     from uav_marl.study.engine import require_study_extra
 
     require_study_extra()
+    from uav_marl.study.archive import archive_study
     from uav_marl.study.engine import resume_study, run_study
     from uav_marl.study.report import write_study_report
 
@@ -610,6 +622,8 @@ def _study(argv: Sequence[str]) -> int:
                         reuse=command.reuse))
     elif isinstance(command, StudyResumeCommand):
         print(resume_study(command.dir, command.max_concurrent))
+    elif isinstance(command, StudyArchiveCommand):
+        print(archive_study(command.dir, command.out))
     else:
         print(write_study_report(command.dir, episodes=command.episodes))
     return 0
@@ -622,7 +636,8 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "report": (_report, ReportCommand.__doc__ or ""),
     "animate": (_animate, AnimateCommand.__doc__ or ""),
     "bench": (_bench, BenchCommand.__doc__ or ""),
-    "study": (_study, "Studies on Ray Tune: run SPEC | resume DIR | report DIR (seeds, rliable intervals)"),
+    "study": (_study, "Studies on Ray Tune (seeds, rliable intervals): run SPEC | resume DIR | report DIR | "
+                      "archive DIR OUT"),
 }
 
 

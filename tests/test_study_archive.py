@@ -1,0 +1,112 @@
+"""`uav-marl study archive`: a study's finished trials, without checkpoints, that another study reuses."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from conftest import crash_after_first_checkpoint
+from uav_marl.config import ConfigError
+from uav_marl.study.archive import archive_study, archived_paths
+from uav_marl.study.engine import finished_trials_by_config, reuse_trials
+from uav_marl.study.final_eval import final_evaluation
+from uav_marl.study.report import write_study_report
+from uav_marl.study.spec import spec_from_dict
+from uav_marl.study.studydir import EngineRecord, StudyDir
+from uav_marl.train.config import training_digest
+from uav_marl.train.rundir import CheckpointError, RunDir
+from uav_marl.train.runner import Trainer
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+SPEC = {"name": "tiny_archive", "train_preset": "smoke", "seeds": [0, 1], "arms": {"ppo": {"run": {"algo": "ppo"}}},
+        "compare": []}
+
+
+def started_study(path) -> tuple[StudyDir, list]:
+    """A study directory as the engine starts one (spec and engine.json), with no trial trained."""
+    study, spec = StudyDir(path), spec_from_dict(SPEC)
+    path.mkdir()
+    study.write_spec(spec)
+    trials = spec.trials()
+    study.write_engine(EngineRecord(trial_configs=StudyDir.trial_configs(trials)))
+    return study, trials
+
+
+def finish(study: StudyDir, trial) -> RunDir:
+    """Train `trial` to the end and run its final evaluation, as a study's trial does."""
+    Trainer(trial.config, study.trial_dir(trial)).train()
+    final_evaluation(study.trial_dir(trial), episodes=2)
+    return study.run(trial)
+
+
+def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_reuses_them(tmp_path, monkeypatch):
+    study, (first, second) = started_study(tmp_path / "study")
+    done = finish(study, first)
+    crash_after_first_checkpoint(monkeypatch, lambda: Trainer(second.config, study.trial_dir(second)).train())
+    archive = StudyDir(archive_study(study.path, tmp_path / "archive"))
+
+    # Only the finished, evaluated trial, with exactly the files its results need, byte for byte.
+    kept = archive.run(first)
+    assert archive.run_dirs() == [kept.path]
+    assert sorted(p.name for p in kept.path.iterdir()) == sorted(p.name for p in archived_paths(done))
+    for path in (done.manifest_file, done.final_model, done.train_csv, done.eval_csv,
+                 done.final_eval_dir / "info.json"):
+        assert (kept.path / path.relative_to(done.path)).read_bytes() == path.read_bytes()
+    assert yaml.safe_load(archive.spec_file.read_text()) == yaml.safe_load(study.spec_file.read_text())
+    listing = (archive.path / "ARCHIVE.md").read_text()
+    episodes = study.run(second).manifest()["progress"]["episodes"]
+    assert "| ppo/seed_0 | archived |" in listing
+    assert f"| ppo/seed_1 | not archived: training, {episodes} episodes at its last checkpoint |" in listing
+    # Without checkpoints the archived run cannot be trained further, and says so.
+    with pytest.raises(CheckpointError, match="no valid checkpoint"):
+        kept.latest_valid_checkpoint()
+
+    # Another study (on another machine: only the archive is read) takes the trial with --reuse,
+    # and its report reads it from the final evaluation's cache (no model is loaded).
+    assert finished_trials_by_config(archive.path) == {training_digest(first.config): kept.path}
+    other, trials = started_study(tmp_path / "other")
+    assert reuse_trials(trials, other, finished_trials_by_config(archive.path)) == {first.key: str(kept.path)}
+    copied_model = other.run(first).final_model
+    copied_model.unlink()  # a hard link to the archive's
+    copied_model.write_bytes(b"not a model")  # would fail if it were loaded
+    report = write_study_report(other.path, episodes=2, progress=False)
+    assert "ppo/seed_1" in report.read_text() and len(json.loads((other.report_dir / "report.json").read_text()))
+
+    # Archiving again adds what finished since and leaves what is there.
+    Trainer.resume(study.trial_dir(second)).train(resume=True)
+    final_evaluation(study.trial_dir(second), episodes=2)
+    before = kept.final_model.stat().st_mtime_ns
+    archive_study(study.path, archive.path)
+    assert len(archive.run_dirs()) == 2 and kept.final_model.stat().st_mtime_ns == before
+    assert "| ppo/seed_1 | archived |" in (archive.path / "ARCHIVE.md").read_text()
+
+
+def test_archive_mistakes_are_one_line_errors(tmp_path):
+    study, (first, _) = started_study(tmp_path / "study")
+    finish(study, first)
+    archive = archive_study(study.path, tmp_path / "archive")
+    cluttered = tmp_path / "cluttered"
+    cluttered.mkdir()
+    (cluttered / "notes.txt").write_text("mine")
+    other = tmp_path / "other"
+    other.mkdir()
+    StudyDir(other).write_spec(spec_from_dict({**SPEC, "name": "another"}))
+    cases = [(tmp_path / "nowhere", archive, "not a study directory"),
+             (study.path, study.path, "another directory than the study's own"),
+             (study.path, cluttered, "is not empty and holds no study"),
+             (study.path, other, "holds another study ('another')")]
+    for source, out, message in cases:
+        with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+            archive_study(source, out)
+    assert (cluttered / "notes.txt").read_text() == "mine" and sorted(p.name for p in cluttered.iterdir()) == [
+        "notes.txt"]
+    # An archived trial whose final model differs from the study's: not the same training.
+    manifest = RunDir(archive / "trials" / "ppo" / "seed_0").manifest_file
+    data = json.loads(manifest.read_text())
+    data["final_model"]["sha256"] = "0" * 64
+    manifest.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="final model differs"):
+        archive_study(study.path, archive)

@@ -1,0 +1,120 @@
+"""A study's finished trials, packed to outlive the machine that trained them (`uav-marl study archive`).
+
+A study's directory lives on one machine; when that machine is lost between sessions, so are its
+trials, finished ones included. An archive is a study directory that holds only what the finished
+trials' results need, small enough to commit (a few MB per trial, nearly all of it the final model):
+
+::
+
+    study.yaml                   the study's spec
+    ARCHIVE.md                   what is in the archive and what is not, trial by trial
+    trials/<arm>/seed_<k>/       each finished, evaluated trial's run directory without its
+        config.yaml                checkpoints, TensorBoard logs and lock files
+        manifest.json
+        metrics/
+        final_model.zip
+        final_eval/
+
+Another study takes these trials with ``--reuse ARCHIVE`` on any machine (they train the same, so
+they are copied, not trained again), and its report reads them from their final evaluation's cache.
+A trial that had not finished is left out, and ARCHIVE.md says so: without its checkpoints it could
+not be resumed, only trained again. An archived trial cannot be trained further for the same reason
+(`uav-marl train` on it says that no checkpoint is left).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+from uav_marl.config import ConfigError, atomic_write_text
+from uav_marl.study.spec import Trial
+from uav_marl.study.studydir import FinalEvalDir, StudyDir
+from uav_marl.train.rundir import RunDir
+
+
+def archived_paths(run: RunDir) -> list[Path]:
+    """The files and folders of a finished trial that an archive keeps."""
+    return [run.config_file, run.manifest_file, run.metrics_dir, run.final_model, run.final_eval_dir]
+
+
+def trial_state(run: RunDir) -> str:
+    """A trial's state in words, for ARCHIVE.md."""
+    if not run.is_run():
+        return "not started" if not run.exists() else "started, no checkpoint yet"
+    if not run.finished():
+        episodes = run.manifest().get("progress", {}).get("episodes", "?")
+        return f"training, {episodes} episodes at its last checkpoint"
+    return "finished, final evaluation not done" if not FinalEvalDir.of(run).complete() else "finished"
+
+
+def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Copy `study_dir`'s finished, evaluated trials into the archive `out` (see the module).
+
+    `out` is new, empty, or an archive of the same study: trials it holds stay, newly finished ones
+    are added (each copied beside, then renamed into place, so a stopped archive is never half a
+    trial). A trial in both whose final model differs is an error: the two studies did not train it
+    the same. The study may be running: a trial is archived only once it is finished and evaluated.
+
+    Returns `out`.
+    """
+    source = StudyDir(Path(study_dir)).check_study()
+    if not source.started():
+        raise ConfigError(f"{source}: the study has not started; nothing to archive")
+    archive = StudyDir(Path(out))
+    if archive.path.resolve() == source.path.resolve():
+        raise ConfigError("study archive: give another directory than the study's own")
+    spec = source.spec()
+    if archive.is_study():
+        if archive.spec().to_dict() != spec.to_dict():
+            raise ConfigError(f"{archive}: holds another study ('{archive.spec().name}'); give a new or empty "
+                              "directory, or that study's archive")
+    elif archive.path.exists() and any(archive.path.iterdir()):
+        raise ConfigError(f"{archive}: is not empty and holds no study; give a new or empty directory")
+    archive.path.mkdir(parents=True, exist_ok=True)
+    archive.write_spec(spec)
+    states = {}
+    for trial in source.trials(strict=False):
+        run, kept = source.run(trial), archive.run(trial)
+        if kept.is_run():
+            _check_same_model(run, kept)
+            states[trial.key] = "archived"
+        elif trial_state(run) == "finished":
+            _copy_trial(run, archive, trial)
+            states[trial.key] = "archived"
+        else:
+            states[trial.key] = f"not archived: {trial_state(run)}"
+    atomic_write_text(archive.path / "ARCHIVE.md", _listing(source, archive, states))
+    return archive.path
+
+
+def _check_same_model(run: RunDir, kept: RunDir) -> None:
+    if run.finished() and run.manifest()["final_model"]["sha256"] != kept.manifest()["final_model"]["sha256"]:
+        raise ConfigError(f"{kept.path}: its final model differs from {run.path}'s; the two studies did not train "
+                          "this trial the same (another code revision?); archive into a new directory")
+
+
+def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial) -> None:
+    """Copy the kept files of `run` beside the trial's place in `archive`, then rename into place."""
+    partial = archive.copying_dir(trial)
+    shutil.rmtree(partial, ignore_errors=True)  # a copy an earlier, stopped archive left
+    partial.mkdir(parents=True)
+    for path in archived_paths(run):
+        target = partial / path.relative_to(run.path)
+        if path.is_dir():
+            shutil.copytree(path, target)
+        else:
+            shutil.copy2(path, target)
+    os.replace(partial, archive.trial_dir(trial))
+
+
+def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str:
+    kept = sum(state == "archived" for state in states.values())
+    rows = "\n".join(f"| {key} | {state} |" for key, state in states.items())
+    return (f"# Archive of the study '{source.spec().name}'\n\n"
+            f"Written by `uav-marl study archive` from `{source.path}`: {kept} of {len(states)} trials, the finished "
+            "and evaluated ones, without their checkpoints and TensorBoard logs. Another study takes them with "
+            f"`--reuse {archive.path.name}`; the others are trained there (a trial in training here is not: "
+            "without checkpoints it could not resume).\n\n"
+            f"| trial | state when archived |\n|---|---|\n{rows}\n")

@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from conftest import crash_after_first_checkpoint
+from uav_marl.cli import main
 from uav_marl.config import ConfigError
 from uav_marl.study.archive import archive_study, archived_paths
 from uav_marl.study.engine import finished_trials_by_config, reuse_trials
@@ -16,7 +17,7 @@ from uav_marl.study.report import write_study_report
 from uav_marl.study.spec import spec_from_dict
 from uav_marl.study.studydir import EngineRecord, StudyDir
 from uav_marl.train.config import training_digest
-from uav_marl.train.rundir import CheckpointError, RunDir
+from uav_marl.train.rundir import RunDir
 from uav_marl.train.runner import Trainer
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -42,11 +43,13 @@ def finish(study: StudyDir, trial) -> RunDir:
     return study.run(trial)
 
 
-def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_reuses_them(tmp_path, monkeypatch):
+def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_reuses_them(tmp_path, monkeypatch,
+                                                                                             capsys):
     study, (first, second) = started_study(tmp_path / "study")
     done = finish(study, first)
     crash_after_first_checkpoint(monkeypatch, lambda: Trainer(second.config, study.trial_dir(second)).train())
-    archive = StudyDir(archive_study(study.path, tmp_path / "archive"))
+    assert main(["study", "archive", str(study.path), str(tmp_path / "archive")]) == 0
+    archive = StudyDir(tmp_path / "archive")
 
     # Only the finished, evaluated trial, with exactly the files its results need, byte for byte.
     kept = archive.run(first)
@@ -57,12 +60,13 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
         assert (kept.path / path.relative_to(done.path)).read_bytes() == path.read_bytes()
     assert yaml.safe_load(archive.spec_file.read_text()) == yaml.safe_load(study.spec_file.read_text())
     listing = (archive.path / "ARCHIVE.md").read_text()
-    episodes = study.run(second).manifest()["progress"]["episodes"]
+    stopped_at = study.run(second).manifest()["progress"]["episodes"]
     assert "| ppo/seed_0 | archived |" in listing
-    assert f"| ppo/seed_1 | not archived: training, {episodes} episodes at its last checkpoint |" in listing
+    assert f"| ppo/seed_1 | not archived: training, {stopped_at} episodes at its last checkpoint |" in listing
     # Without checkpoints the archived run cannot be trained further, and says so.
-    with pytest.raises(CheckpointError, match="no valid checkpoint"):
-        kept.latest_valid_checkpoint()
+    more = 2 * done.manifest()["progress"]["episodes"]
+    assert main(["train", "--resume", str(kept.path), "--run.episodes", str(more)]) == 2
+    assert "no valid checkpoint" in capsys.readouterr().err
 
     # Another study (on another machine: only the archive is read) takes the trial with --reuse,
     # and its report reads it from the final evaluation's cache (no model is loaded).

@@ -59,6 +59,7 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
                  done.final_eval_dir / "info.json"):
         assert (kept.path / path.relative_to(done.path)).read_bytes() == path.read_bytes()
     assert yaml.safe_load(archive.spec_file.read_text()) == yaml.safe_load(study.spec_file.read_text())
+    assert archive.read_engine() == study.read_engine()
     listing = (archive.path / "ARCHIVE.md").read_text()
     stopped_at = study.run(second).manifest()["progress"]["episodes"]
     assert "| ppo/seed_0 | archived |" in listing

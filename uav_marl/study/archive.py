@@ -7,6 +7,8 @@ trials' results need, small enough to commit (a few MB per trial, nearly all of 
 ::
 
     study.yaml                   the study's spec
+    engine.json                  the study's engine record (the trials' resolved configs), so that
+                                 `uav-marl study report ARCHIVE` writes the report of what is here
     ARCHIVE.md                   what is in the archive and what is not, trial by trial
     trials/<arm>/seed_<k>/       each finished, evaluated trial's run directory without its
         config.yaml                checkpoints, TensorBoard logs and lock files
@@ -16,7 +18,8 @@ trials' results need, small enough to commit (a few MB per trial, nearly all of 
         final_eval/
 
 Another study takes these trials with ``--reuse ARCHIVE`` on any machine (they train the same, so
-they are copied, not trained again), and its report reads them from their final evaluation's cache.
+they are copied, not trained again), and its report reads them from their final evaluation's cache;
+`uav-marl study report ARCHIVE` reports them too (the trials not archived as not finished).
 A trial that had not finished is left out, and ARCHIVE.md says so: without its checkpoints it could
 not be resumed, only trained again. An archived trial cannot be trained further for the same reason
 (`uav-marl train` on it says that no checkpoint is left).
@@ -74,6 +77,7 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
         raise ConfigError(f"{archive}: is not empty and holds no study; give a new or empty directory")
     archive.path.mkdir(parents=True, exist_ok=True)
     archive.write_spec(spec)
+    archive.write_engine(source.read_engine())
     states = {}
     for trial in source.trials(strict=False):
         run, kept = source.run(trial), archive.run(trial)

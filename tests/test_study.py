@@ -466,6 +466,17 @@ def test_the_long_study_is_comparison_at_ten_thousand_episodes_and_reuses_its_ce
     assert centralized.compare == (("td3_centralized", "ppo_centralized"),)
 
 
+@pytest.mark.parametrize(("example", "preset"), [("long_ppo_centralized", "long"), ("marl_on_policy", "marl")])
+def test_the_example_studies_of_part_of_a_preset_train_as_its_trials_do(example, preset):
+    """Their trials are the preset's, so `--reuse` of them (or of their archives) copies them."""
+    from uav_marl.train.config import training_digest
+
+    part = load_spec(Path(__file__).parents[1] / "examples" / "study_specs" / f"{example}.yaml")
+    whole = {t.key: training_digest(t.config) for t in load_spec(preset).trials()}
+    assert {t.key: training_digest(t.config) for t in part.trials()}.items() < whole.items()
+    assert set(part.compare) < set(load_spec(preset).compare) or not part.compare
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["study", "run", "no-such-study"], "neither a preset"),
     (["study", "resume", "."], "not a study directory"),

@@ -119,6 +119,6 @@ def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str
     return (f"# Archive of the study '{source.spec().name}'\n\n"
             f"Written by `uav-marl study archive` from `{source.path}`: {kept} of {len(states)} trials, the finished "
             "and evaluated ones, without their checkpoints and TensorBoard logs. Another study takes them with "
-            f"`--reuse {archive.path.name}`; the others are trained there (a trial in training here is not: "
+            f"`--reuse {archive.path}`; the others are trained there (a trial in training here is not: "
             "without checkpoints it could not resume).\n\n"
             f"| trial | state when archived |\n|---|---|\n{rows}\n")

@@ -235,8 +235,8 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
             finished, evaluated trials whose config trains the same as one of this study's trials
             (`training_digest`: equal but for the other algorithms' sections) is copied
             instead of trained again (the Trainer is deterministic, so the copy is what this code's
-            training would give if the other study ran the same code; its wall-clock is the other
-            study's). Only when the study starts; engine.json lists the copies and the report marks
+            training would give if the other study ran the same code on the same kind of CPU: math
+            kernels round differently on another; its wall-clock is the other study's). Only when the study starts; engine.json lists the copies and the report marks
             them.
     """
     require_study_extra()

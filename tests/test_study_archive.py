@@ -11,7 +11,7 @@ from conftest import crash_after_first_checkpoint
 from uav_marl.cli import main
 from uav_marl.config import ConfigError
 from uav_marl.study.archive import archive_study, archived_paths
-from uav_marl.study.engine import finished_trials_by_config, reuse_trials
+from uav_marl.study.engine import finished_trials_by_config, resume_study, reuse_trials, run_study
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
 from uav_marl.study.spec import spec_from_dict
@@ -108,6 +108,15 @@ def test_archive_mistakes_are_one_line_errors(tmp_path):
             archive_study(source, out)
     assert (cluttered / "notes.txt").read_text() == "mine" and sorted(p.name for p in cluttered.iterdir()) == [
         "notes.txt"]
+    # No driver trains into an archive (its other trials have no checkpoints), nor is one archived again;
+    # its report says where the rest is trained.
+    for call in (lambda: resume_study(archive), lambda: run_study(spec_from_dict(SPEC), archive),
+                 lambda: archive_study(archive, tmp_path / "again")):
+        with pytest.raises(ConfigError, match="is an archive"):
+            call()
+    assert not (tmp_path / "again").exists()
+    text = write_study_report(archive, episodes=2, progress=False).read_text()
+    assert f"train the rest with `uav-marl study run tiny_archive --out DIR --reuse {archive}`" in text
     # An archived trial whose final model differs from the study's: not the same training.
     manifest = RunDir(archive / "trials" / "ppo" / "seed_0").manifest_file
     data = json.loads(manifest.read_text())

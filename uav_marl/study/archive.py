@@ -63,6 +63,8 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     Returns `out`.
     """
     source = StudyDir(Path(study_dir)).check_study()
+    if source.is_archive():
+        raise ConfigError(f"{source}: is an archive already; archive the study it came from")
     if not source.started():
         raise ConfigError(f"{source}: the study has not started; nothing to archive")
     archive = StudyDir(Path(out))
@@ -89,7 +91,7 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
             states[trial.key] = "archived"
         else:
             states[trial.key] = f"not archived: {trial_state(run)}"
-    atomic_write_text(archive.path / "ARCHIVE.md", _listing(source, archive, states))
+    atomic_write_text(archive.archive_file, _listing(source, archive, states))
     return archive.path
 
 

@@ -236,8 +236,9 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
             (`training_digest`: equal but for the other algorithms' sections) is copied
             instead of trained again (the Trainer is deterministic, so the copy is what this code's
             training would give if the other study ran the same code on the same kind of CPU: math
-            kernels round differently on another; its wall-clock is the other study's). Only when the study starts; engine.json lists the copies and the report marks
-            them.
+            kernels round differently on another; its wall-clock is the other study's). Only when
+            the study starts; engine.json lists the copies and the report marks them. An archive
+            (`uav-marl study archive`) is read as any study.
     """
     require_study_extra()
     check_max_concurrent(max_concurrent)
@@ -254,6 +255,7 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
     if address and not storage:
         raise ConfigError("--address needs --storage: a path or bucket URI that every node of the cluster sees "
                           "(Ray needs shared storage across nodes since 2.7)")
+    study.check_not_archive()
     if study.started():
         stored = study.spec()
         if stored.to_dict() != spec.to_dict():
@@ -347,6 +349,7 @@ def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None
     study = StudyDir(Path(study_dir).resolve())
     if not study.started():
         raise ConfigError(f"{study}: not a study directory (no {StudyDir.ENGINE}); start one with `uav-marl study run`")
+    study.check_not_archive()
     with study.lock():
         return _resume(study, max_concurrent, progress, address)
 

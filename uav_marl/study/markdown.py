@@ -38,7 +38,7 @@ from uav_marl.tables import markdown_table
 TEMPLATE = string.Template("""\
 # Study `$name`
 
-$missing$trials Trials ran $machines; study wall-clock $wall_clock min, $concurrency, $resources. Report written \
+$missing$trials Trials ran $machines; study wall-clock $wall_clock, $concurrency, $resources. Report written \
 on $report_machine.
 
 $notes
@@ -276,9 +276,12 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
     """report.md's text."""
     spec = data.spec
     budgets = budgets_table(data)
+    go_on = (f"This is an archive of the finished ones (`{data.study.ARCHIVE}`): train the rest with `uav-marl study "
+             f"run {spec.name} --out DIR --reuse {data.study}`" if data.study.is_archive() else
+             f"Continue with `uav-marl study resume {data.study}`")
     missing = (f"**Missing: {len(data.missing)} trials have not finished** ({', '.join(data.missing)}); every "
-               f"number below leaves them out. Continue with `uav-marl study resume {data.study}`.\n\n"
-               if data.missing else "")
+               f"number below leaves them out. {go_on}.\n\n" if data.missing else "")
+    wall_clock = data.wall_clock_minutes()
     trials = (f"{len(data.scores) // len(EVAL_SCENARIOS)} finished trials: arms {', '.join(data.arms)} x seeds "
               f"{', '.join(map(str, sorted(data.scores['seed'].unique())))} (the spec's seeds: "
               f"{', '.join(map(str, spec.seeds))}) on the `{spec.train_preset}` training preset, with the configs the "
@@ -301,7 +304,8 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
                 "`sweep.csv` has it)")
     text = TEMPLATE.substitute(
         name=spec.name, missing=missing, trials=trials, machines=machines_text(data),
-        wall_clock=f"{data.wall_clock_minutes():.0f}", concurrency=concurrency_text(data),
+        wall_clock=f"{wall_clock:.0f} min" if math.isfinite(wall_clock) else "not measured (every finished trial "
+        "was copied in)", concurrency=concurrency_text(data),
         resources=resources_text(data), report_machine=machine_line(), notes=notes, episodes=episodes,
         seed=EVAL_SEED, reps=stats.REPS, on_station_rule=on_station_rule(data.arm_config(data.arms[0]).env),
         budget_text=budget_text(data, budgets), budgets=frame_table(_budget_cells(budgets)),

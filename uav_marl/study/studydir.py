@@ -10,6 +10,8 @@
     trials/<arm>/.seed_<k>.copying/   a trial being copied in by ``--reuse`` (renamed into place)
     tune/<experiment>/       Tune's logs of each driver (local storage; never read back)
     report/                  written by `uav-marl study report`
+    ARCHIVE.md               only in an archive (`uav_marl.study.archive`): finished trials without
+                             checkpoints, which no driver trains into
 
 The engine, the final evaluation, the report, the demo and the benchmarks reach these files
 through `StudyDir` (and a trial's own files through `RunDir`), so a change of layout is a change
@@ -144,6 +146,7 @@ class StudyDir:
     TRIALS = "trials"
     TUNE = "tune"
     REPORT = "report"
+    ARCHIVE = "ARCHIVE.md"
 
     def __init__(self, path: str | os.PathLike) -> None:
         object.__setattr__(self, "path", Path(path))
@@ -181,6 +184,10 @@ class StudyDir:
     def report_dir(self) -> Path:
         return self.path / self.REPORT
 
+    @property
+    def archive_file(self) -> Path:
+        return self.path / self.ARCHIVE
+
     def trial_dir(self, trial: Trial) -> Path:
         """trials/<arm>/seed_<k>: the trial's run directory."""
         return self.trials_dir / trial.arm / f"seed_{trial.seed}"
@@ -209,6 +216,18 @@ class StudyDir:
     def started(self) -> bool:
         """True once engine.json is written (the study started)."""
         return self.engine_file.is_file()
+
+    def is_archive(self) -> bool:
+        """True for an archive (`uav-marl study archive`): its trials are read, never trained."""
+        return self.archive_file.is_file()
+
+    def check_not_archive(self) -> StudyDir:
+        """This study directory, or a one-line ConfigError if it is an archive, which no driver trains into
+        (its unfinished trials have no checkpoints, and an archive is often a checkout's folder)."""
+        if self.is_archive():
+            raise ConfigError(f"{self.path}: is an archive of finished trials ({self.ARCHIVE}); train the rest in a "
+                              f"study of its own: uav-marl study run {self.spec().name} --out DIR --reuse {self.path}")
+        return self
 
     def check_study(self) -> StudyDir:
         """This study directory, or a one-line ConfigError saying how to make one."""

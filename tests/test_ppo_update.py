@@ -53,12 +53,14 @@ def train_from_same_state(model, seed):
     return parameters(model)
 
 
-def assert_same_training(reference, ours, calls=3):
+def assert_same_training(reference, ours, calls=3, atol=0.0):
+    """Equal parameters after `calls` train() calls: bit for bit, or within `atol` where BLAS may
+    take another kernel for one of the two paths' products (a one-sample minibatch)."""
     for a, b in zip(parameters(reference), parameters(ours), strict=True):
         assert torch.equal(a, b)  # same seed, same rollout: the two models start equal
     for seed in range(calls):  # later train() calls go on from the first one's views
         for a, b in zip(train_from_same_state(reference, seed), train_from_same_state(ours, seed), strict=True):
-            assert torch.equal(a, b)
+            assert torch.equal(a, b) if atol == 0 else (a - b).abs().max().item() <= atol
     assert reference._n_updates == ours._n_updates
 
 
@@ -69,10 +71,13 @@ def test_flat_update_in_float32_is_sb3s_update(settings):
     # The same minibatches, losses, clip and Adam (SB3's call or the fused kernel called directly):
     # the same parameters. Batch 31 of a 32-transition rollout ends each epoch on a one-sample
     # minibatch (advantages not normalised); one hidden layer has no hidden-to-hidden layer.
+    # The one-sample minibatch is bit for bit on a Skylake Xeon but not on an AMD EPYC (AVX2), where
+    # BLAS takes another kernel for one of its products: the last bits differ (3e-8 after 3 calls).
+    one_sample = settings.get("ppo__batch_size") == 31
     reference, ours = rollout_model(**settings), rollout_model(**settings, ppo__flat_update=True)
-    assert_same_training(reference, ours)
+    assert_same_training(reference, ours, atol=1e-6 if one_sample else 0.0)
     logged = [dict(model.logger.name_to_value) for model in (reference, ours)]
-    assert logged[0] == pytest.approx(logged[1], rel=1e-12)
+    assert logged[0] == pytest.approx(logged[1], rel=1e-6 if one_sample else 1e-12)
 
 
 def test_default_ppo_is_plain_sb3():

@@ -36,6 +36,9 @@ from uav_marl.study.spec import Trial
 from uav_marl.study.studydir import FinalEvalDir, StudyDir
 from uav_marl.train.rundir import RunDir
 
+FINISHED = "finished"
+"""`trial_state` of a finished, evaluated trial: the only state an archive takes."""
+
 
 def archived_paths(run: RunDir) -> list[Path]:
     """The files and folders of a finished trial that an archive keeps."""
@@ -49,7 +52,7 @@ def trial_state(run: RunDir) -> str:
     if not run.finished():
         episodes = run.manifest().get("progress", {}).get("episodes", "?")
         return f"training, {episodes} episodes at its last checkpoint"
-    return "finished, final evaluation not done" if not FinalEvalDir.of(run).complete() else "finished"
+    return "finished, final evaluation not done" if not FinalEvalDir.of(run).complete() else FINISHED
 
 
 def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
@@ -83,14 +86,12 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     states = {}
     for trial in source.trials(strict=False):
         run, kept = source.run(trial), archive.run(trial)
+        state = trial_state(run)
         if kept.is_run():
             _check_same_model(run, kept)
-            states[trial.key] = "archived"
-        elif trial_state(run) == "finished":
+        elif state == FINISHED:
             _copy_trial(run, archive, trial)
-            states[trial.key] = "archived"
-        else:
-            states[trial.key] = f"not archived: {trial_state(run)}"
+        states[trial.key] = "archived" if kept.is_run() else f"not archived: {state}"
     atomic_write_text(archive.archive_file, _listing(source, archive, states))
     return archive.path
 

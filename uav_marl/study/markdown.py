@@ -276,8 +276,8 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
     """report.md's text."""
     spec = data.spec
     budgets = budgets_table(data)
-    go_on = (f"This is an archive of the finished ones (`{data.study.ARCHIVE}`): train the rest with `uav-marl study "
-             f"run {spec.name} --out DIR --reuse {data.study}`" if data.study.is_archive() else
+    go_on = (f"This is an archive of the finished ones (`{data.study.ARCHIVE}`): train the rest with "
+             f"`{data.study.rest_of_archive_command()}`" if data.study.is_archive() else
              f"Continue with `uav-marl study resume {data.study}`")
     missing = (f"**Missing: {len(data.missing)} trials have not finished** ({', '.join(data.missing)}); every "
                f"number below leaves them out. {go_on}.\n\n" if data.missing else "")

@@ -226,8 +226,12 @@ class StudyDir:
         (its unfinished trials have no checkpoints, and an archive is often a checkout's folder)."""
         if self.is_archive():
             raise ConfigError(f"{self.path}: is an archive of finished trials ({self.ARCHIVE}); train the rest in a "
-                              f"study of its own: uav-marl study run {self.spec().name} --out DIR --reuse {self.path}")
+                              f"study of its own: {self.rest_of_archive_command()}")
         return self
+
+    def rest_of_archive_command(self) -> str:
+        """The command that trains an archive's missing trials in a study of their own."""
+        return f"uav-marl study run {self.spec().name} --out DIR --reuse {self.path}"
 
     def check_study(self) -> StudyDir:
         """This study directory, or a one-line ConfigError saying how to make one."""

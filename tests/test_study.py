@@ -373,6 +373,33 @@ def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
 
 
 @pytest.mark.slow
+def test_sigterm_stops_a_study_driver_as_ctrl_c_does(tmp_path):
+    """`kill DRIVER` (SIGTERM) takes Ctrl-C's way out: the driver shuts its Ray down, says how to
+    resume and exits 130; `study resume` then finishes the trial from its checkpoint."""
+    spec = tiny_spec(seeds=[0], arms={"ppo": {"run": {"algo": "ppo"}}}, compare=[],
+                     overrides={"run": {"episodes": 24, "checkpoint_every_episodes": 4}})
+    spec_file = write_spec(tmp_path / "term.yaml", spec)
+    study = tmp_path / "study"
+    driver = subprocess.Popen([*CLI, "study", "run", str(spec_file), "--out", str(study)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    run = RunDir(StudyDir(study).trial_dir(load_spec(spec_file).trials()[0]))
+    try:
+        deadline = time.monotonic() + 300
+        while not (run.is_run() and run.manifest()["checkpoints"]):
+            assert driver.poll() is None and time.monotonic() < deadline, "the study ended before it could be stopped"
+            time.sleep(0.2)
+        driver.terminate()
+        _, stderr = driver.communicate(timeout=120)
+    finally:
+        _kill_tree(driver.pid)
+    assert driver.returncode == 130, stderr[-3000:]
+    assert f"uav-marl study resume {study}" in stderr and not run.finished()
+    assert not ray_processes(study), "the stopped driver left its Ray running"
+    run_cli("study", "resume", str(study))
+    assert run.finished() and len(pd.read_csv(run.train_csv)) == 24
+
+
+@pytest.mark.slow
 def test_study_joins_a_separate_ray_head_with_address(tmp_path):
     port = _free_port()
     temp_dir = Path(f"/tmp/ray-{uuid.uuid4().hex[:8]}")  # short: Ray's socket paths must fit 107 bytes

@@ -20,6 +20,7 @@ from uav_marl.train.config import load_train_config, make_train_config
 from uav_marl.train.envs import make_vec_env
 from uav_marl.train.learners import EpisodeRecorder
 from uav_marl.train.policy import TrainedPolicy, load_policy
+from uav_marl.train.rundir import RunDir
 from uav_marl.train.runner import Trainer, load_run_model, resume, train
 
 pytestmark = pytest.mark.slow
@@ -147,12 +148,12 @@ def test_controller_warmup_fills_the_buffer_with_noisy_controller_actions(mode):
     np.testing.assert_array_equal(warm_buffer("aoa_follow")[2], actions)  # same seed, same warm-up
 
 
-@pytest.mark.parametrize(("algo", "extra"), [("td3", {}), ("ppo", {}), ("td3", {"td3__n_step_returns": 3}),
-                                            ("td3", {"td3__precision": "bf16", "td3__fused_optimizer": True}),
-                                            ("td3", {"td3__flat_update": True}),
-                                            ("td3", {"td3__warmup_policy": "aoa_follow",  # resumed mid-warm-up
-                                                     "td3__warmup_steps": 96})])
-def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo, extra):
+@pytest.mark.parametrize(("algo", "extra", "stop_signal"), [
+    ("td3", {}, signal.SIGINT), ("ppo", {}, signal.SIGTERM), ("td3", {"td3__n_step_returns": 3}, signal.SIGINT),
+    ("td3", {"td3__precision": "bf16", "td3__fused_optimizer": True}, signal.SIGINT),
+    ("td3", {"td3__flat_update": True}, signal.SIGTERM),
+    ("td3", {"td3__warmup_policy": "aoa_follow", "td3__warmup_steps": 96}, signal.SIGINT)])  # resumed mid-warm-up
+def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo, extra, stop_signal):
     config = make_train_config("smoke", run__algo=algo, run__episodes=8, run__checkpoint_every_episodes=4, **extra)
     reference = train(config, tmp_path / "reference")
 
@@ -160,9 +161,9 @@ def test_interrupt_and_resume_continue_exactly(tmp_path, monkeypatch, algo, extr
     sent = []
 
     def interrupt_once(self):
-        if self.episodes >= 2 and not sent:  # Ctrl-C at the start of the second chunk
+        if self.episodes >= 2 and not sent:  # Ctrl-C or SIGTERM at the start of the second chunk
             sent.append(True)
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), stop_signal)
         return original(self)
 
     monkeypatch.setattr(EpisodeRecorder, "_on_step", interrupt_once)
@@ -188,6 +189,28 @@ def test_a_second_ctrl_c_aborts_at_once(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         train(config, tmp_path / "run")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_a_stop_signal_ignored_from_the_start_stays_ignored(tmp_path, monkeypatch):
+    """A background job (``cmd &``, ``nohup``) starts with SIGINT ignored: a Ctrl-C meant for the
+    shell does not stop it, and training leaves the signal as it found it."""
+    config = make_train_config("smoke", run__episodes=8, run__checkpoint_every_episodes=4)
+    original = EpisodeRecorder._on_step
+
+    def interrupt(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        return original(self)
+
+    monkeypatch.setattr(EpisodeRecorder, "_on_step", interrupt)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        trainer = Trainer(config, tmp_path / "run")
+        trainer.train()
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert not trainer.interrupted and RunDir(tmp_path / "run").finished()
 
 
 def test_run_dir_is_not_overwritten(tmp_path):

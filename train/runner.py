@@ -1,11 +1,13 @@
-"""The training run: chunks of whole episodes, periodic evaluation, checkpoints, resume, Ctrl-C.
+"""The training run: chunks of whole episodes, periodic evaluation, checkpoints, resume, stopping.
 
 Training proceeds in chunks of whole episodes (and whole training cycles), so every chunk
 boundary is a consistent point: all worlds have just reset and the learner has just trained. Logs,
 evaluations and checkpoints happen there. The framework's side of the run (environments, model,
 one chunk of training, what a checkpoint holds for it) is the `uav_marl.train.learners.Learner` that
-the run's algorithm builds. Ctrl-C finishes the current chunk, checkpoints and
-exits; a second Ctrl-C aborts at once (the last checkpoint stands).
+the run's algorithm builds. Ctrl-C (SIGINT) or SIGTERM (``kill``, a batch scheduler's pre-emption
+notice, a session's end) finishes the current chunk, checkpoints and exits; a second one aborts at
+once (the last checkpoint stands). A signal the process was started ignoring (``nohup``, a
+background job's SIGINT) stays ignored.
 
 The run directory's layout and lock are `uav_marl.train.rundir.RunDir`'s. A resume trusts only
 what the run wrote: config.yaml must be the config the run recorded (a digest in the manifest,
@@ -69,6 +71,11 @@ it started with (the noise is at its end value from then on)."""
 
 class ResumeError(RunDirError):
     """A run cannot be resumed as asked (edited config.yaml, options --resume cannot apply)."""
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""The signals that stop a run at its next chunk boundary, with a checkpoint: Ctrl-C, and the
+signal ``kill``, batch schedulers and session ends send first."""
 
 
 class Trainer:
@@ -256,7 +263,7 @@ class Trainer:
         """Train, evaluate and checkpoint chunk by chunk; write the final model. False: interrupted
         (a checkpoint was saved)."""
         run = self.config.run
-        previous_handler = self._install_interrupt_handler()
+        previous_handlers = self._install_stop_handlers()
         started = time.perf_counter() - state["wall_seconds"]
         try:
             while state["chunk"] < total_chunks and not self.interrupted:
@@ -281,8 +288,8 @@ class Trainer:
                     self.checkpoint(learner, state)
                     state["next_checkpoint"] += run.checkpoint_every_episodes
         finally:
-            if previous_handler is not None:
-                signal.signal(signal.SIGINT, previous_handler)
+            for signum, handler in previous_handlers.items():
+                signal.signal(signum, handler)
             bar.close()
             log.close()
         if self.interrupted:
@@ -323,18 +330,21 @@ class Trainer:
             if os.path.lexists(self.run.checkpoint_dir(entry["name"])):
                 self.run.remove_checkpoint(entry["name"])  # a symlink there is unlinked, never followed
 
-    def _install_interrupt_handler(self) -> Any:
+    def _install_stop_handlers(self) -> dict[int, Any]:
+        """Handle `STOP_SIGNALS` (first: stop at the next chunk boundary with a checkpoint; second:
+        abort); returns the handlers they replaced. Only the main thread can handle signals."""
         if threading.current_thread() is not threading.main_thread():
-            return None
+            return {}
 
-        def on_interrupt(signum: int, frame: Any) -> None:
+        def on_stop(signum: int, frame: Any) -> None:
             if self.interrupted:
                 raise KeyboardInterrupt
             self.interrupted = True
-            print("\nuav-marl: interrupted; finishing the current episodes, then saving a checkpoint "
-                  "(Ctrl-C again to abort without saving)", file=sys.stderr)
+            print(f"\nuav-marl: {signal.Signals(signum).name}: finishing the current episodes, then saving a "
+                  "checkpoint (Ctrl-C again to abort without saving)", file=sys.stderr)
 
-        return signal.signal(signal.SIGINT, on_interrupt)
+        return {signum: signal.signal(signum, on_stop) for signum in STOP_SIGNALS
+                if signal.getsignal(signum) is not signal.SIG_IGN}
 
 
 def _mean(rows: list[dict[str, Any]], key: str) -> float:

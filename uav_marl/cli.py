@@ -208,12 +208,13 @@ def _train(argv: Sequence[str]) -> int:
 
 
 INTERRUPTED = 130
-"""The exit code of a command stopped by Ctrl-C (SIGINT), as a shell reports one."""
+"""The exit code of a command stopped by Ctrl-C or SIGTERM, after it saved a checkpoint (a shell's
+code for SIGINT, whichever of the two it was)."""
 
 
 def _trained(run_dir: Path) -> int:
-    """Exit code of a train command: 0 for a finished run, 130 for one that Ctrl-C stopped (it saved a
-    checkpoint and says how to continue)."""
+    """Exit code of a train command: 0 for a finished run, 130 for one that Ctrl-C or SIGTERM stopped
+    (it saved a checkpoint and says how to continue)."""
     from uav_marl.train.rundir import RunDir
 
     run = RunDir(run_dir)
@@ -659,7 +660,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, FileExistsError) as err:  # expected mistakes; anything else is a bug
         print(f"uav-marl: error: {one_line(err)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as err:  # a study driver's Ctrl-C (StudyInterrupted), or one outside training
+    except KeyboardInterrupt as err:  # a study driver's Ctrl-C or SIGTERM (StudyInterrupted), or one outside training
         print(f"uav-marl: {one_line(err) if str(err) else 'interrupted'}", file=sys.stderr)
         return INTERRUPTED
 

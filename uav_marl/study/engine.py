@@ -22,10 +22,12 @@ import importlib.util
 import logging
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +95,23 @@ def train_trial(params: dict[str, Any]) -> None:
 
 
 class StudyInterrupted(KeyboardInterrupt):
-    """A study driver was interrupted (SIGINT); its trials resume with `uav-marl study resume`."""
+    """A study driver was interrupted (Ctrl-C or SIGTERM); its trials resume with `uav-marl study resume`."""
+
+
+@contextlib.contextmanager
+def sigterm_as_ctrl_c() -> Iterator[None]:
+    """SIGTERM (``kill``, a scheduler, a session's end) takes Ctrl-C's way out of a driver: its Ray
+    is shut down and it says how to resume, rather than dying with the Ray it started. In the main
+    thread only (where signals are handled), unless the process was started ignoring SIGTERM."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is signal.SIG_IGN):
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def ray_temp_dir(study_dir: Path) -> Path:
@@ -176,11 +194,12 @@ def _run(trials: list[Trial], pending: list[Trial], study: StudyDir, tuner: Any,
     study_dir = study.path
     os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C ends the driver; Tune's restore hint does not apply
     try:
-        if show_progress:
-            with StudyProgress([study.trial_dir(t) for t in trials], [t.config.run.episodes for t in trials]):
+        with sigterm_as_ctrl_c():
+            if show_progress:
+                with StudyProgress([study.trial_dir(t) for t in trials], [t.config.run.episodes for t in trials]):
+                    results = tuner.fit()
+            else:
                 results = tuner.fit()
-        else:
-            results = tuner.fit()
     except KeyboardInterrupt:
         raise StudyInterrupted(f"study interrupted; continue it with: uav-marl study resume {study_dir}") from None
     finally:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from uav_marl.config import ConfigError, atomic_write_text
 from uav_marl.study.spec import Trial
-from uav_marl.study.studydir import FinalEvalDir, StudyDir
+from uav_marl.study.studydir import StudyDir, trial_done
 from uav_marl.train.rundir import RunDir
 
 FINISHED = "finished"
@@ -46,13 +46,15 @@ def archived_paths(run: RunDir) -> list[Path]:
 
 
 def trial_state(run: RunDir) -> str:
-    """A trial's state in words, for ARCHIVE.md."""
+    """A trial's state in words, for ARCHIVE.md (`FINISHED`: `trial_done`)."""
+    if trial_done(run):
+        return FINISHED
     if not run.is_run():
         return "not started" if not run.exists() else "started, no checkpoint yet"
     if not run.finished():
         episodes = run.manifest().get("progress", {}).get("episodes", "?")
         return f"training, {episodes} episodes at its last checkpoint"
-    return "finished, final evaluation not done" if not FinalEvalDir.of(run).complete() else FINISHED
+    return "finished, final evaluation not done"
 
 
 def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
@@ -103,17 +105,18 @@ def _check_same_model(run: RunDir, kept: RunDir) -> None:
 
 
 def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial) -> None:
-    """Copy the kept files of `run` beside the trial's place in `archive`, then rename into place."""
-    partial = archive.copying_dir(trial)
-    shutil.rmtree(partial, ignore_errors=True)  # a copy an earlier, stopped archive left
-    partial.mkdir(parents=True)
-    for path in archived_paths(run):
-        target = partial / path.relative_to(run.path)
-        if path.is_dir():
-            shutil.copytree(path, target)
-        else:
-            shutil.copy2(path, target)
-    os.replace(partial, archive.trial_dir(trial))
+    """Copy the kept files of `run` to the trial's place in `archive` (whole or not at all)."""
+
+    def copy(folder: Path) -> None:
+        folder.mkdir(parents=True)
+        for path in archived_paths(run):
+            target = folder / path.relative_to(run.path)
+            if path.is_dir():
+                shutil.copytree(path, target)
+            else:
+                shutil.copy2(path, target)
+
+    archive.place_copy(trial, copy)
 
 
 def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str:

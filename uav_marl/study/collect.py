@@ -27,7 +27,7 @@ from uav_marl.evaluation_targets import first_reaching
 from uav_marl.study import stats
 from uav_marl.study.final_eval import FINAL_EPISODES, SWEEP_EPISODES, final_evaluation
 from uav_marl.study.spec import StudySpec, Trial
-from uav_marl.study.studydir import EngineRecord, StudyDir
+from uav_marl.study.studydir import EngineRecord, StudyDir, trial_done
 from uav_marl.train.config import TrainConfig
 from uav_marl.train.runner import code_revisions
 
@@ -91,7 +91,7 @@ class StudyData:
         created, ended = [], []
         for trial in self.trials:
             run, final = self.study.run(trial), self.study.final_eval(trial)
-            if trial.key in self.reused or not (run.finished() and final.complete()):
+            if trial.key in self.reused or not trial_done(run):
                 continue
             created.append(datetime.datetime.fromisoformat(run.manifest()["created"]).timestamp())
             ended.append(final.info_file.stat().st_mtime)

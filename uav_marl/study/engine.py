@@ -38,7 +38,7 @@ from uav_marl.provenance import cpu_model
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation
 from uav_marl.study.progress import StudyProgress
 from uav_marl.study.spec import StudySpec, Trial, load_spec
-from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
+from uav_marl.study.studydir import EngineRecord, StudyDir, trial_done
 from uav_marl.train.config import train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
@@ -302,7 +302,7 @@ def finished_trials_by_config(source: Path) -> dict[str, Path]:
     for run_dir in StudyDir(source).run_dirs():
         run = RunDir(run_dir)
         try:
-            if run.is_run() and run.finished() and FinalEvalDir.of(run).complete():
+            if trial_done(run):
                 finished.setdefault(training_digest(run.config()), run_dir)
         except (ConfigError, OSError, ValueError) as err:
             logger.warning(f"--reuse: skipping {run_dir} ({str(err).splitlines()[0]})")
@@ -333,10 +333,8 @@ def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]
         origin = finished.get(training_digest(trial.config))
         if origin is None:
             continue
-        target, partial = study.trial_dir(trial), study.copying_dir(trial)
-        shutil.rmtree(partial, ignore_errors=True)
-        shutil.copytree(origin, partial, copy_function=functools.partial(_link_or_copy, RunDir(origin)))
-        os.replace(partial, target)
+        study.place_copy(trial, functools.partial(
+            shutil.copytree, origin, copy_function=functools.partial(_link_or_copy, RunDir(origin))))
         copies[trial.key] = str(origin)
     return copies
 

@@ -26,7 +26,8 @@ import dataclasses
 import json
 import logging
 import os
-from collections.abc import Iterator, Mapping
+import shutil
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,12 @@ class FinalEvalDir:
 
     def info(self) -> dict[str, Any]:
         return json.loads(self.info_file.read_text())
+
+
+def trial_done(run: RunDir) -> bool:
+    """A trial that needs nothing more: trained to its end and evaluated (what `--reuse` copies, an
+    archive keeps and a report times)."""
+    return run.is_run() and run.finished() and FinalEvalDir.of(run).complete()
 
 
 @dataclass(frozen=True)
@@ -196,6 +203,15 @@ class StudyDir:
         """Where a copy of another study's trial is made before it is renamed into `trial_dir`."""
         target = self.trial_dir(trial)
         return target.with_name(f".{target.name}.copying")
+
+    def place_copy(self, trial: Trial, copy: Callable[[Path], None]) -> None:
+        """Put a copy of another study's trial in `trial_dir`, whole or not at all: `copy(folder)`
+        fills a new folder beside it (`copying_dir`; what a stopped copy left there is removed first),
+        which is then renamed into place."""
+        partial = self.copying_dir(trial)
+        shutil.rmtree(partial, ignore_errors=True)
+        copy(partial)
+        os.replace(partial, self.trial_dir(trial))
 
     def run(self, trial: Trial) -> RunDir:
         return RunDir(self.trial_dir(trial))

@@ -1,16 +1,18 @@
-"""`uav-marl study archive`: a study's finished trials, without checkpoints, that another study reuses."""
+"""`uav-marl study archive`: a study's finished trials, without checkpoints, that another study reuses, and the
+curves so far of those still training."""
 
 from __future__ import annotations
 
 import json
 
+import pandas as pd
 import pytest
 import yaml
 
 from conftest import crash_after_first_checkpoint
 from uav_marl.cli import main
 from uav_marl.config import ConfigError
-from uav_marl.study.archive import archive_study, archived_paths
+from uav_marl.study.archive import archive_study, archived_paths, curve_paths
 from uav_marl.study.engine import finished_trials_by_config, resume_study, reuse_trials, run_study
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
@@ -51,25 +53,45 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     assert main(["study", "archive", str(study.path), str(tmp_path / "archive")]) == 0
     archive = StudyDir(tmp_path / "archive")
 
-    # Only the finished, evaluated trial, with exactly the files its results need, byte for byte.
-    kept = archive.run(first)
-    assert archive.run_dirs() == [kept.path]
+    # The finished, evaluated trial with exactly the files its results need, byte for byte; of the
+    # one still training, its curve so far.
+    kept, curve = archive.run(first), archive.run(second)
+    assert archive.run_dirs() == [kept.path, curve.path]
     assert sorted(p.name for p in kept.path.iterdir()) == sorted(p.name for p in archived_paths(done))
-    for path in (done.manifest_file, done.final_model, done.train_csv, done.eval_csv,
-                 done.final_eval_dir / "info.json"):
-        assert (kept.path / path.relative_to(done.path)).read_bytes() == path.read_bytes()
+    training = study.run(second)
+    assert sorted(p.name for p in curve.path.iterdir()) == sorted(p.name for p in curve_paths(training))
+    for run, copy, paths in ((done, kept, (done.final_model, done.final_eval_dir / "info.json")),
+                             (training, curve, ())):
+        for path in (run.manifest_file, run.train_csv, run.eval_csv, *paths):
+            assert (copy.path / path.relative_to(run.path)).read_bytes() == path.read_bytes()
     assert yaml.safe_load(archive.spec_file.read_text()) == yaml.safe_load(study.spec_file.read_text())
     assert archive.read_engine() == study.read_engine()
     listing = (archive.path / "ARCHIVE.md").read_text()
-    stopped_at = study.run(second).manifest()["progress"]["episodes"]
+    stopped_at = training.manifest()["progress"]["episodes"]
     assert "| ppo/seed_0 | archived |" in listing
-    assert f"| ppo/seed_1 | not archived: training, {stopped_at} episodes at its last checkpoint |" in listing
+    assert (f"| ppo/seed_1 | curve so far: training, {stopped_at} episodes at its last checkpoint (not resumable "
+            "from here) |") in listing
+    # The archive's report shows that curve apart from the finished trials, up to its checkpoint.
+    text = write_study_report(archive.path, episodes=2, progress=False).read_text()
+    assert "## Trials still training" in text and "| ppo/seed_1 |" in text
+    shown = pd.read_csv(archive.report_dir / "curves_in_progress.csv")
+    assert set(shown["seed"]) == {1} and shown["episode"].max() == stopped_at
+    assert (archive.report_dir / "in_progress_curves.png").stat().st_size > 1000
+    assert set(pd.read_csv(archive.report_dir / "curves.csv")["seed"]) == {0}
+    # A longer curve in the archive (as after a study lost with its machine and started again) stays.
+    longer = json.loads(curve.manifest_file.read_text())
+    longer["progress"]["episodes"] = 10 * stopped_at
+    curve.manifest_file.write_text(json.dumps(longer))
+    archive_study(study.path, archive.path)
+    assert curve.manifest()["progress"]["episodes"] == 10 * stopped_at
+    assert f"curve so far kept from an earlier archive ({10 * stopped_at} episodes" in (
+        archive.path / "ARCHIVE.md").read_text()
     # Without checkpoints the archived run cannot be trained further, and says so.
     more = 2 * done.manifest()["progress"]["episodes"]
     assert main(["train", "--resume", str(kept.path), "--run.episodes", str(more)]) == 2
     assert "no valid checkpoint" in capsys.readouterr().err
 
-    # Another study (on another machine: only the archive is read) takes the trial with --reuse,
+    # Another study (on another machine: only the archive is read) takes the finished trial with --reuse,
     # and its report reads it from the final evaluation's cache (no model is loaded).
     assert finished_trials_by_config(archive.path) == {training_digest(first.config): kept.path}
     other, trials = started_study(tmp_path / "other")
@@ -80,13 +102,17 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     report = write_study_report(other.path, episodes=2, progress=False)
     assert "ppo/seed_1" in report.read_text() and len(json.loads((other.report_dir / "report.json").read_text()))
 
-    # Archiving again adds what finished since and leaves what is there.
+    # Archiving again adds what finished since, in place of its curve, and leaves what is there.
     Trainer.resume(study.trial_dir(second)).train(resume=True)
     final_evaluation(study.trial_dir(second), episodes=2)
     before = kept.final_model.stat().st_mtime_ns
     archive_study(study.path, archive.path)
     assert len(archive.run_dirs()) == 2 and kept.final_model.stat().st_mtime_ns == before
     assert "| ppo/seed_1 | archived |" in (archive.path / "ARCHIVE.md").read_text()
+    assert curve.final_model.read_bytes() == training.final_model.read_bytes()
+    assert not list(archive.trials_dir.glob("*/.*"))  # nothing left beside the trials
+    text = write_study_report(archive.path, episodes=2, progress=False).read_text()
+    assert "still training" not in text and not (archive.report_dir / "curves_in_progress.csv").exists()
 
 
 def test_archive_mistakes_are_one_line_errors(tmp_path):

@@ -2,7 +2,8 @@
 
 A study's directory lives on one machine; when that machine is lost between sessions, so are its
 trials, finished ones included. An archive is a study directory that holds only what the finished
-trials' results need, small enough to commit (a few MB per trial, nearly all of it the final model):
+trials' results need, small enough to commit (a few MB per trial, nearly all of it the final model),
+and the curves so far of those still training:
 
 ::
 
@@ -13,16 +14,19 @@ trials' results need, small enough to commit (a few MB per trial, nearly all of 
     trials/<arm>/seed_<k>/       each finished, evaluated trial's run directory without its
         config.yaml                checkpoints, TensorBoard logs and lock files
         manifest.json
-        metrics/
+        metrics/                   (a trial still training: these three alone)
         final_model.zip
         final_eval/
 
 Another study takes these trials with ``--reuse ARCHIVE`` on any machine (they train the same, so
 they are copied, not trained again), and its report reads them from their final evaluation's cache;
 `uav-marl study report ARCHIVE` reports them too (the trials not archived as not finished).
-A trial that had not finished is left out, and ARCHIVE.md says so: without its checkpoints it could
-not be resumed, only trained again. An archived trial cannot be trained further for the same reason
-(`uav-marl train` on it says that no checkpoint is left).
+A trial still training keeps only its curve so far (config.yaml, manifest.json, metrics/): without
+its checkpoints it cannot be resumed from the archive, only trained again elsewhere, but the
+report shows how far it had come. Archiving again replaces such a curve with the trial's longer
+one, or with the finished trial, and never with a shorter one (a study lost with its machine and
+started again). An archived trial cannot be trained further (`uav-marl train` on it says that no
+checkpoint is left). ARCHIVE.md says what is there, trial by trial.
 """
 
 from __future__ import annotations
@@ -37,12 +41,24 @@ from uav_marl.study.studydir import StudyDir, trial_done
 from uav_marl.train.rundir import RunDir
 
 FINISHED = "finished"
-"""`trial_state` of a finished, evaluated trial: the only state an archive takes."""
+"""`trial_state` of a finished, evaluated trial: the state an archive takes whole."""
+ARCHIVED = "archived"
+"""ARCHIVE.md's line for a trial archived whole."""
+
+
+def curve_paths(run: RunDir) -> list[Path]:
+    """The files and folders of a trial still training that an archive keeps: its curve so far."""
+    return [run.config_file, run.manifest_file, run.metrics_dir]
 
 
 def archived_paths(run: RunDir) -> list[Path]:
     """The files and folders of a finished trial that an archive keeps."""
-    return [run.config_file, run.manifest_file, run.metrics_dir, run.final_model, run.final_eval_dir]
+    return [*curve_paths(run), run.final_model, run.final_eval_dir]
+
+
+def _episodes(run: RunDir) -> int:
+    """Episodes at the run's last checkpoint."""
+    return run.manifest().get("progress", {}).get("episodes", 0)
 
 
 def trial_state(run: RunDir) -> str:
@@ -52,8 +68,7 @@ def trial_state(run: RunDir) -> str:
     if not run.is_run():
         return "not started" if not run.exists() else "started, no checkpoint yet"
     if not run.finished():
-        episodes = run.manifest().get("progress", {}).get("episodes", "?")
-        return f"training, {episodes} episodes at its last checkpoint"
+        return f"training, {_episodes(run)} episodes at its last checkpoint"
     return "finished, final evaluation not done"
 
 
@@ -87,15 +102,28 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     archive.write_engine(source.read_engine())
     states = {}
     for trial in source.trials(strict=False):
-        run, kept = source.run(trial), archive.run(trial)
-        state = trial_state(run)
-        if kept.is_run():
-            _check_same_model(run, kept)
-        elif state == FINISHED:
-            _copy_trial(run, archive, trial)
-        states[trial.key] = "archived" if kept.is_run() else f"not archived: {state}"
+        states[trial.key] = _archive_trial(source.run(trial), archive, trial)
     atomic_write_text(archive.archive_file, _listing(source, archive, states))
     return archive.path
+
+
+def _archive_trial(run: RunDir, archive: StudyDir, trial: Trial) -> str:
+    """Archive one trial (see the module); returns its line in ARCHIVE.md."""
+    kept = archive.run(trial)
+    if trial_done(kept):
+        _check_same_model(run, kept)
+        return ARCHIVED
+    state = trial_state(run)
+    if state == FINISHED:
+        _copy_trial(run, archive, trial, archived_paths(run))
+        return ARCHIVED
+    if kept.is_run() and (not run.is_run() or _episodes(run) < _episodes(kept)):
+        return (f"curve so far kept from an earlier archive ({_episodes(kept)} episodes; the study's trial: "
+                f"{state})")
+    if run.is_run():
+        _copy_trial(run, archive, trial, curve_paths(run))
+        return f"curve so far: {state} (not resumable from here)"
+    return f"not archived: {state}"
 
 
 def _check_same_model(run: RunDir, kept: RunDir) -> None:
@@ -104,12 +132,13 @@ def _check_same_model(run: RunDir, kept: RunDir) -> None:
                           "this trial the same (another code revision?); archive into a new directory")
 
 
-def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial) -> None:
-    """Copy the kept files of `run` to the trial's place in `archive` (whole or not at all)."""
+def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial, paths: list[Path]) -> None:
+    """Copy `paths` of `run` to the trial's place in `archive` (whole or not at all; what was there
+    before is replaced)."""
 
     def copy(folder: Path) -> None:
         folder.mkdir(parents=True)
-        for path in archived_paths(run):
+        for path in paths:
             target = folder / path.relative_to(run.path)
             if path.is_dir():
                 shutil.copytree(path, target)
@@ -120,11 +149,11 @@ def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial) -> None:
 
 
 def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str:
-    kept = sum(state == "archived" for state in states.values())
+    kept = sum(state == ARCHIVED for state in states.values())
     rows = "\n".join(f"| {key} | {state} |" for key, state in states.items())
     return (f"# Archive of the study '{source.spec().name}'\n\n"
             f"Written by `uav-marl study archive` from `{source.path}`: {kept} of {len(states)} trials, the finished "
-            "and evaluated ones, without their checkpoints and TensorBoard logs. Another study takes them with "
-            f"`--reuse {archive.path}`; the others are trained there (a trial in training here is not: "
-            "without checkpoints it could not resume).\n\n"
+            "and evaluated ones, without their checkpoints and TensorBoard logs, and the curves so far of those "
+            f"still training. Another study takes the finished ones with `--reuse {archive.path}`; the others are "
+            "trained there from the start (without checkpoints a trial in training here could not resume).\n\n"
             f"| trial | state when archived |\n|---|---|\n{rows}\n")

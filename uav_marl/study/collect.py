@@ -29,6 +29,7 @@ from uav_marl.study.final_eval import FINAL_EPISODES, SWEEP_EPISODES, final_eval
 from uav_marl.study.spec import StudySpec, Trial
 from uav_marl.study.studydir import EngineRecord, StudyDir, trial_done
 from uav_marl.train.config import TrainConfig
+from uav_marl.train.rundir import RunDir
 from uav_marl.train.runner import code_revisions
 
 ON_STATION = "r_fair_on_station"
@@ -50,6 +51,10 @@ def on_station_rule(config: EnvConfig) -> str:
             "`on station`)")
 
 
+CURVE_COLUMNS = ("arm", "seed", "episode", "env_steps", "wall_seconds", "scenario", "r_fair", "reward")
+"""The columns of a study's evaluation curves (`StudyData.curves`, curves.csv)."""
+
+
 @dataclass
 class StudyData:
     """Everything the report reads, gathered once from the trials."""
@@ -68,6 +73,9 @@ class StudyData:
     missing: list[str] = field(default_factory=list)
     code: dict[str, str] = field(default_factory=dict)
     """{trial key: the code revisions it ran, "not recorded" for runs older than the record}."""
+    in_progress: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=CURVE_COLUMNS))
+    """The evaluation points of the trials still training, up to their last checkpoint (`curves`'
+    columns); in no aggregate."""
 
     @property
     def arms(self) -> list[str]:
@@ -116,6 +124,24 @@ def _train_tail(train: pd.DataFrame, fraction: float = 0.1) -> dict[str, float]:
             "train_r_fair": float(tail["r_fair"].mean())}
 
 
+def evaluation_points(run: RunDir, up_to: float = math.inf) -> pd.DataFrame:
+    """A run's training evaluations, one row per (episode, scenario) with the means over its
+    evaluation episodes; `up_to`: only the points at or before that many episodes."""
+    rows = run.eval_metrics()
+    rows = rows[(rows["episode"] <= up_to) & rows["r_fair"].notna()]
+    return rows.groupby(["episode", "scenario"], as_index=False).agg(
+        env_steps=("env_steps", "first"), wall_seconds=("wall_seconds", "first"), r_fair=("r_fair", "mean"),
+        reward=("reward", "mean"))
+
+
+def _in_progress_points(run: RunDir) -> pd.DataFrame | None:
+    """A training run's evaluation points as of its last checkpoint (the rows after it may be half
+    written, and a resume writes them again); None before its first checkpoint."""
+    if not run.is_run() or not run.metrics_csv("eval").is_file():
+        return None
+    return evaluation_points(run, up_to=run.manifest().get("progress", {}).get("episodes", 0))
+
+
 def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progress: bool = True) -> StudyData:
     """Final-evaluate every finished trial (cached in the trial) and gather its metrics."""
     study = StudyDir(study_dir).check_study()
@@ -123,22 +149,22 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         raise ConfigError(f"--episodes: got {episodes!r}; allowed: an integer of at least 1")
     engine = study.read_engine() if study.started() else EngineRecord()
     trials = study.trials(engine, strict=False)
-    scores, curves, sweeps, budgets, tails, missing, code = [], [], [], [], [], [], {}
+    scores, curves, sweeps, budgets, tails, missing, code, in_progress = [], [], [], [], [], [], {}, []
     for trial in tqdm(trials, desc="final evaluation", unit="trial", disable=not progress):
         run = study.run(trial)
+        key = {"arm": trial.arm, "seed": trial.seed}
         if not run.finished():
             missing.append(trial.key)
+            points = _in_progress_points(run)
+            if points is not None and len(points):
+                in_progress.append(points.assign(**key))
             continue
         info = final_evaluation(run.path, episodes=episodes)
         final = study.final_eval(trial)
-        key = {"arm": trial.arm, "seed": trial.seed}
         scores.append(episode_means(pd.read_csv(final.episodes_file), ["scenario"]).assign(**key))
         sweep = pd.read_csv(final.sweep_file)
         sweeps.append(sweep.groupby("wind_speed", as_index=False)["r_fair"].mean().assign(**key))
-        points = run.eval_metrics().groupby(["episode", "scenario"], as_index=False).agg(
-            env_steps=("env_steps", "first"), wall_seconds=("wall_seconds", "first"), r_fair=("r_fair", "mean"),
-            reward=("reward", "mean"))
-        curves.append(points.assign(**key))
+        curves.append(evaluation_points(run).assign(**key))
         budgets.append({**key, "episodes": info["train_episodes"], "env_steps": info["env_steps"],
                         "gradient_steps": info["gradient_steps"], "wall_seconds": info["wall_seconds"]})
         tails.append({**key, **_train_tail(run.train_metrics())})
@@ -148,11 +174,13 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
                           f"continue it with `uav-marl study resume {study}`")
     score_frame = pd.concat(scores, ignore_index=True)
     score_frame = score_frame[["arm", "seed", *[c for c in score_frame.columns if c not in ("arm", "seed")]]]
-    curves_frame = pd.concat(curves, ignore_index=True)[
-        ["arm", "seed", "episode", "env_steps", "wall_seconds", "scenario", "r_fair", "reward"]]
+    curves_frame = pd.concat(curves, ignore_index=True)[list(CURVE_COLUMNS)]
+    in_progress_frame = (pd.concat(in_progress, ignore_index=True)[list(CURVE_COLUMNS)] if in_progress else
+                         pd.DataFrame(columns=CURVE_COLUMNS))
     return StudyData(study.spec(), study, engine, trials, score_frame, curves_frame,
                      pd.concat(sweeps, ignore_index=True)[["arm", "seed", "wind_speed", "r_fair"]],
-                     pd.DataFrame(budgets).sort_values(["arm", "seed"]), pd.DataFrame(tails), missing, code)
+                     pd.DataFrame(budgets).sort_values(["arm", "seed"]), pd.DataFrame(tails), missing, code,
+                     in_progress_frame)
 
 
 def code_summary(manifest: dict) -> str:

@@ -87,6 +87,31 @@ def per_seed_figure(data: StudyData) -> Figure:
     return figure
 
 
+def in_progress_figure(data: StudyData) -> Figure:
+    """One panel per arm with trials still training: each such seed's evaluation curve so far (mean
+    of eval-a and eval-b), over every finished arm's IQM curve (dashed)."""
+    arms = list(dict.fromkeys(data.in_progress["arm"]))
+    colours = _arm_colours(list(dict.fromkeys([*data.arms, *arms])))
+    figure = Figure(figsize=(4.5 * len(arms), 3.4))
+    axes = np.atleast_1d(figure.subplots(1, len(arms), sharey=True))
+    for ax, arm in zip(axes, arms, strict=True):
+        for other in data.arms:
+            episodes, tensor = curve_tensor(data.curves, other)
+            ax.plot(episodes, [stats.iqm(tensor[..., k]) for k in range(len(episodes))], color=colours[other],
+                    ls="--", lw=1, label=f"{other} (finished, IQM)")
+        rows = data.in_progress[data.in_progress["arm"] == arm].groupby(["seed", "episode"], as_index=False)[
+            "r_fair"].mean()
+        for k, (seed, group) in enumerate(rows.groupby("seed")):
+            ax.plot(group["episode"], group["r_fair"], color=colour(k), lw=1, marker="o", ms=2,
+                    label=f"seed {seed} (training)")
+        ax.set_title(f"{arm}: trials still training", fontsize=9)
+        ax.set_xlabel("training episodes")
+    axes[0].set_ylabel("evaluation R_fair")
+    axes[0].legend(fontsize=7)
+    figure.tight_layout()
+    return figure
+
+
 def relative_sweep(data: StudyData, reference_sweep: pd.DataFrame) -> pd.DataFrame:
     """Each trial's sweep R_fair minus hover_oracle's at the same wind speed."""
     hover = reference_sweep[reference_sweep["policy"] == "hover_oracle"].set_index("wind_speed")["r_fair"]

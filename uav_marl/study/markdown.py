@@ -87,6 +87,8 @@ Every seed, so nothing hides behind the aggregate:
 
 ![per-seed curves](per_seed_curves.png)
 
+$in_progress
+
 ## Time to target
 
 Target: $target_fraction of hover_oracle's R_fair on both eval-a and eval-b at a training evaluation \
@@ -270,6 +272,42 @@ def per_seed_table(data: StudyData, ttt: pd.DataFrame) -> pd.DataFrame:
         columns={"episodes": "episodes to target", "minutes": "minutes to target"}).round(1)).reset_index()
 
 
+IN_PROGRESS_FIGURE = "in_progress_curves.png"
+IN_PROGRESS_CSV = "curves_in_progress.csv"
+
+
+def in_progress_table(data: StudyData) -> pd.DataFrame:
+    """Per trial still training: its last training evaluation (the mean over its evaluation
+    episodes per scenario) and each finished arm's IQM over its seeds at the same episode."""
+    finished = data.curves.groupby(["arm", "episode", "scenario"])["r_fair"].apply(stats.iqm)
+    rows = []
+    for (arm, seed), group in data.in_progress.groupby(["arm", "seed"], sort=False):
+        last = group[group["episode"] == group["episode"].max()].set_index("scenario")["r_fair"]
+        episode = int(group["episode"].max())
+        row = {"trial": f"{arm}/seed_{seed}", "episodes so far": f"{episode:,}",
+               **{s: _rounded(last.get(s, math.nan)) for s in EVAL_SCENARIOS}}
+        for other in data.arms:
+            values = [finished.get((other, episode, s), math.nan) for s in EVAL_SCENARIOS]
+            row[f"{other} (IQM) at the same episode"] = " / ".join(map(_rounded, values))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def in_progress_text(data: StudyData, episodes: int) -> str:
+    """The report's section on the trials still training ("" when there are none)."""
+    if not len(data.in_progress):
+        return ""
+    arms = list(dict.fromkeys(data.in_progress["arm"]))
+    eval_episodes = sorted({data.arm_config(arm).run.eval_episodes for arm in arms})
+    trials = data.in_progress.groupby(["arm", "seed"]).ngroups
+    return (f"## Trials still training\n\n{_plural(trials, 'trial')} had not finished when this report was "
+            f"written. Their training evaluations so far, as of each one's last checkpoint "
+            f"({' or '.join(map(str, eval_episodes))} episodes per scenario at each point, deterministic actions; "
+            f"the final evaluation takes {episodes}), eval-a / eval-b beside each finished arm's IQM over its seeds "
+            f"at the same episode. They are in no aggregate above; `{IN_PROGRESS_CSV}` has every point.\n\n"
+            f"{frame_table(in_progress_table(data))}\n\n![trials still training]({IN_PROGRESS_FIGURE})")
+
+
 def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, ttt: pd.DataFrame,
            claims: pd.DataFrame, unreachable: str, references: pd.DataFrame, targets: Mapping[str, float],
            cost: pd.DataFrame, episodes: int, files: Sequence[str]) -> str:
@@ -313,7 +351,8 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
         comparisons=frame_table(pair_cells) if len(pairs) else "(no compare pairs)", claims=claims_block,
         unreachable=unreachable, target_fraction=f"{TARGET_FRACTION:.0%}",
         targets=" / ".join(f"{targets[s]:.2f}" for s in EVAL_SCENARIOS), time_to_target=frame_table(ttt_summary),
-        left_out=left_out, per_seed=frame_table(per_seed_table(data, ttt)), paper_budget=paper_budget(),
+        left_out=left_out, in_progress=in_progress_text(data, episodes),
+        per_seed=frame_table(per_seed_table(data, ttt)), paper_budget=paper_budget(),
         cost=frame_table(cost), cpus_per_trial=_plural(CPUS_PER_TRIAL, "CPU"),
         files=", ".join(f"`{name}`" for name in files))
     return re.sub(r"\n{3,}", "\n\n", text)

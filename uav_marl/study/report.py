@@ -5,7 +5,8 @@ average and on-station R_fair), ``curves.csv`` (every trial's evaluation points)
 (final models and the controllers against the mean wind speed), ``budgets.csv``,
 ``time_to_target.csv``, ``aggregates.csv``, ``comparisons.csv``, ``claims.csv``,
 ``performance_profiles.csv``, the PNG figures, ``report.md`` and ``report.json``. Unfinished
-trials are listed as missing and left out of every aggregate.
+trials are listed as missing and left out of every aggregate; those still training are shown
+apart, their curves so far (``curves_in_progress.csv``, ``in_progress_curves.png``).
 
 In parts: `collect` gathers the data (and runs the final evaluations), `claims` judges the
 paper's claims, `figures` draws, `markdown` fills report.md's template; this module writes them.
@@ -28,7 +29,7 @@ from uav_marl.study import figures
 from uav_marl.study.claims import paper_claims, paper_cost_estimate, unreachable_note
 from uav_marl.study.collect import aggregate_table, collect, comparisons, reference_scores, time_to_target
 from uav_marl.study.final_eval import FINAL_EPISODES
-from uav_marl.study.markdown import machine_line, render
+from uav_marl.study.markdown import IN_PROGRESS_CSV, IN_PROGRESS_FIGURE, machine_line, render
 
 TABLES = ("scores", "curves", "sweep", "budgets", "time_to_target", "aggregates", "comparisons", "claims",
           "performance_profiles")
@@ -60,11 +61,19 @@ def write_study_report(study_dir: str | os.PathLike, episodes: int = FINAL_EPISO
     save_figure(figures.wind_resilience_figure(data, reference_sweep), out / "wind_resilience.png")
     save_figure(profile_figure, out / "performance_profile.png")
     save_figure(figures.time_to_target_figure(ttt, data.arms, config.run.episodes), out / "time_to_target.png")
+    files = [f"{name}.csv" for name in TABLES]
+    if len(data.in_progress):
+        write_frame(data.in_progress, out / IN_PROGRESS_CSV)
+        save_figure(figures.in_progress_figure(data), out / IN_PROGRESS_FIGURE)
+        files.append(IN_PROGRESS_CSV)
+    else:  # an earlier report's, of trials that have finished since
+        for name in (IN_PROGRESS_CSV, IN_PROGRESS_FIGURE):
+            (out / name).unlink(missing_ok=True)
     report = out / "report.md"
     atomic_write_text(report, render(
         data, aggregates=aggregates, pairs=pairs, ttt=ttt, claims=claims,
         unreachable=unreachable_note(data, aggregates, references), references=references, targets=targets,
-        cost=paper_cost_estimate(data), episodes=episodes, files=[f"{name}.csv" for name in TABLES]))
+        cost=paper_cost_estimate(data), episodes=episodes, files=files))
     atomic_write_text(out / "report.json", json.dumps(
         {"study": data.spec.to_dict(), "episodes": episodes, "missing": data.missing, "machine": machine_line(),
          "env": config_to_dict(config.env)}, indent=2, default=str) + "\n")

@@ -97,6 +97,11 @@ def std_ratio(x: np.ndarray, y: np.ndarray, reps: int | None = None) -> tuple[fl
     return paired_statistic(x, y, ratio, reps)
 
 
+def iqm(scores: np.ndarray) -> float:
+    """The interquartile mean of `scores` (any shape), without an interval."""
+    return float(metrics.aggregate_iqm(np.asarray(scores, dtype=float)))
+
+
 @_reproducible
 def iqm_curves(curves: Mapping[str, np.ndarray], reps: int | None = None) -> dict[str, np.ndarray]:
     """{arm: array (3, points)}: IQM over runs x tasks at each point, with its low and high bound."""

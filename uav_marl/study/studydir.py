@@ -207,11 +207,17 @@ class StudyDir:
     def place_copy(self, trial: Trial, copy: Callable[[Path], None]) -> None:
         """Put a copy of another study's trial in `trial_dir`, whole or not at all: `copy(folder)`
         fills a new folder beside it (`copying_dir`; what a stopped copy left there is removed first),
-        which is then renamed into place."""
-        partial = self.copying_dir(trial)
-        shutil.rmtree(partial, ignore_errors=True)
+        which is then renamed into place. A trial folder there already is replaced (moved aside
+        first, then removed)."""
+        partial, target = self.copying_dir(trial), self.trial_dir(trial)
+        replaced = target.with_name(f".{target.name}.replaced")
+        for leftover in (partial, replaced):
+            shutil.rmtree(leftover, ignore_errors=True)
         copy(partial)
-        os.replace(partial, self.trial_dir(trial))
+        if target.exists():
+            os.replace(target, replaced)
+        os.replace(partial, target)
+        shutil.rmtree(replaced, ignore_errors=True)
 
     def run(self, trial: Trial) -> RunDir:
         return RunDir(self.trial_dir(trial))

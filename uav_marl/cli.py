@@ -600,8 +600,16 @@ class StudyArchiveCommand:
     """The archive: a new or empty directory, or an archive of the same study (newly finished trials are added)."""
 
 
+@dataclass
+class StudyStatusCommand:
+    """Each trial's state, episodes, rate and last training evaluation, and the time the rest takes (read-only)."""
+
+    dir: tyro.conf.Positional[Path]
+    """The study directory (it may be running)."""
+
+
 STUDY_COMMANDS = {"run": StudyRunCommand, "resume": StudyResumeCommand, "report": StudyReportCommand,
-                  "archive": StudyArchiveCommand}
+                  "archive": StudyArchiveCommand, "status": StudyStatusCommand}
 
 
 def _study(argv: Sequence[str]) -> int:
@@ -615,6 +623,7 @@ def _study(argv: Sequence[str]) -> int:
     from uav_marl.study.archive import archive_study
     from uav_marl.study.engine import resume_study, run_study
     from uav_marl.study.report import write_study_report
+    from uav_marl.study.status import study_status
 
     name, rest = argv[0], argv[1:]
     command = tyro.cli(STUDY_COMMANDS[name], args=rest, prog=f"uav-marl study {name}")
@@ -625,6 +634,8 @@ def _study(argv: Sequence[str]) -> int:
         print(resume_study(command.dir, command.max_concurrent))
     elif isinstance(command, StudyArchiveCommand):
         print(archive_study(command.dir, command.out))
+    elif isinstance(command, StudyStatusCommand):
+        print(study_status(command.dir), end="")
     else:
         print(write_study_report(command.dir, episodes=command.episodes))
     return 0
@@ -638,7 +649,7 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "animate": (_animate, AnimateCommand.__doc__ or ""),
     "bench": (_bench, BenchCommand.__doc__ or ""),
     "study": (_study, "Studies on Ray Tune (seeds, rliable intervals): run SPEC | resume DIR | report DIR | "
-                      "archive DIR OUT"),
+                      "archive DIR OUT | status DIR"),
 }
 
 

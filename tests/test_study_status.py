@@ -1,0 +1,54 @@
+"""`uav-marl study status`: each trial's state, episodes and rate, read without touching the study."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import socket
+
+import pandas as pd
+import pytest
+from test_study_archive import finish, started_study
+
+from conftest import crash_after_first_checkpoint
+from uav_marl.cli import main
+from uav_marl.study.status import episode_rate, study_status
+from uav_marl.train.runner import Trainer
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+def files_state(path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in sorted(path.rglob("*"))}
+
+
+def test_status_names_each_trials_state_and_the_time_left(tmp_path, monkeypatch, capsys):
+    study, (first, second) = started_study(tmp_path / "study")
+    finish(study, first)
+    crash_after_first_checkpoint(monkeypatch, lambda: Trainer(second.config, study.trial_dir(second)).train())
+    checkpoint = study.run(second).manifest()["progress"]["episodes"]
+    budget = second.config.run.episodes
+    before = files_state(study.path)
+    assert main(["study", "status", str(study.path)]) == 0
+    text = capsys.readouterr().out
+    assert files_state(study.path) == before  # read-only
+    assert "1 of 2 trials finished and evaluated" in text
+    assert f"| ppo/seed_0 | finished and evaluated | {budget} / {budget} |" in text
+    assert f"| ppo/seed_1 | stopped (`study resume` continues it); last checkpoint at {checkpoint} episodes |" in text
+    assert "The rest: about" in text
+    # A trial whose lock holder lives on this host is training now.
+    study.run(second).lock_info_file.write_text(json.dumps(
+        {"pid": os.getpid(), "host": socket.gethostname(), "started": "now", "command": "test"}))
+    assert "| ppo/seed_1 | training now; last checkpoint at" in study_status(study.path)
+    # Not started: no run directory.
+    shutil.rmtree(study.run(second).path)
+    assert "| ppo/seed_1 | not started | 0 / " in study_status(study.path)
+
+
+def test_episode_rate_is_over_the_last_window():
+    rows = pd.DataFrame({"episode": [8, 16, 24, 32], "wall_seconds": [0.0, 1000.0, 2000.0, 4000.0]})
+    assert episode_rate(rows, window=2500.0) == pytest.approx((32 - 16) / 3000 * 3600)
+    assert episode_rate(rows, window=10_000.0) == pytest.approx((32 - 8) / 4000 * 3600)
+    assert math.isnan(episode_rate(rows.iloc[:1]))

@@ -1,0 +1,138 @@
+"""`uav-marl study status DIR`: where a study stands, trial by trial, and how long the rest takes.
+
+Read-only: it takes no lock and writes nothing, so it is safe beside a running driver. A trial's
+state comes from its run directory (manifest, final evaluation, the lock holder's record); its
+episodes and rate from its train.csv as written so far (rows past the last checkpoint included:
+a resume writes them again); the rest's duration from each arm's measured rate, at the last
+driver's trials at a time. Rates are wall-clock, so they include whatever else ran beside.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import psutil
+
+from uav_marl.study.spec import Trial
+from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir, trial_done
+from uav_marl.tables import markdown_table
+from uav_marl.train.rundir import RunDir
+
+RATE_WINDOW_SECONDS = 1800.0
+"""A running trial's rate is measured over its last half hour of training (or all of it, if shorter)."""
+
+
+@dataclass(frozen=True)
+class TrialStatus:
+    """One trial's place: its state in words, episodes so far and its measured rate."""
+
+    trial: Trial
+    state: str
+    episodes: int
+    rate: float
+    """Training episodes per wall-clock hour (nan: not measured)."""
+    last_eval: str
+    done: bool
+
+
+def _train_rows(run: RunDir) -> pd.DataFrame | None:
+    path = run.metrics_csv("train")
+    if not path.is_file():
+        return None
+    rows = pd.read_csv(path, usecols=["episode", "wall_seconds"], on_bad_lines="skip").dropna()
+    return rows if len(rows) else None
+
+
+def episode_rate(rows: pd.DataFrame, window: float = RATE_WINDOW_SECONDS) -> float:
+    """Episodes per hour over the last `window` seconds of a train.csv's (episode, wall_seconds)
+    rows; nan until two distinct wall-clock points exist (rows of one chunk share theirs)."""
+    last = rows.iloc[-1]
+    earlier = rows[rows["wall_seconds"] <= last["wall_seconds"] - window]
+    start = earlier.iloc[-1] if len(earlier) else rows.iloc[0]
+    seconds = last["wall_seconds"] - start["wall_seconds"]
+    return (last["episode"] - start["episode"]) / seconds * 3600 if seconds > 0 else math.nan
+
+
+def _holder_alive(run: RunDir) -> bool | None:
+    """Whether the process that recorded itself as the run's lock holder still lives (None: it ran
+    on another host, so this cannot tell)."""
+    holder = run.lock_holder()
+    if holder.pid is None:
+        return False
+    if holder.host != socket.gethostname():
+        return None
+    return psutil.pid_exists(holder.pid)
+
+
+def _last_eval(run: RunDir) -> str:
+    path = run.metrics_csv("eval")
+    if not path.is_file():
+        return "n/a"
+    rows = pd.read_csv(path, on_bad_lines="skip").dropna(subset=["r_fair"])
+    if not len(rows):
+        return "n/a"
+    last = rows[rows["episode"] == rows["episode"].max()].groupby("scenario")["r_fair"].mean()
+    return " / ".join(f"{last[s]:.2f}" for s in sorted(last.index)) + f" at {int(rows['episode'].max()):,}"
+
+
+def trial_status(study: StudyDir, trial: Trial, engine: EngineRecord) -> TrialStatus:
+    """Where `trial` of `study` stands (see the module)."""
+    run = study.run(trial)
+    rows = _train_rows(run) if run.path.is_dir() else None
+    episodes = int(rows["episode"].iloc[-1]) if rows is not None else 0
+    rate = episode_rate(rows) if rows is not None else math.nan
+    done = trial_done(run)
+    if done:
+        info = FinalEvalDir.of(run).info()
+        if info.get("wall_seconds"):
+            rate = info["train_episodes"] / info["wall_seconds"] * 3600
+        state = "finished and evaluated" + (" (copied in with --reuse)" if trial.key in engine.reused else "")
+    elif not run.path.is_dir() or (rows is None and not run.lock_info_file.exists()):
+        state = "not started"
+    elif run.is_run() and run.finished():
+        state = "trained; final evaluation not done (the next `study resume` or `study report` runs it)"
+    else:
+        alive = _holder_alive(run) if run.lock_info_file.exists() else False
+        checkpoint = run.manifest().get("progress", {}).get("episodes", 0) if run.is_run() else 0
+        where = ("training now" if alive else "training on another host (not checked)" if alive is None else
+                 "stopped (`study resume` continues it)")
+        state = f"{where}; last checkpoint at {checkpoint:,} episodes"
+    return TrialStatus(trial, state, episodes, rate, _last_eval(run) if run.path.is_dir() else "n/a", done)
+
+
+def study_status(study_dir: str | os.PathLike) -> str:
+    """The status of every trial of the study in `study_dir`, and an estimate of the rest, as text."""
+    study = StudyDir(Path(study_dir)).check_study()
+    engine = study.read_engine()
+    statuses = [trial_status(study, trial, engine) for trial in study.trials(engine, strict=False)]
+    arm_rates = pd.DataFrame([{"arm": s.trial.arm, "rate": s.rate} for s in statuses]).dropna()
+    arm_rate = arm_rates.groupby("arm")["rate"].median().to_dict()
+    rows, core_hours, unknown = [], 0.0, []
+    for status in statuses:
+        budget = status.trial.config.run.episodes
+        rate = status.rate if status.rate > 0 else arm_rate.get(status.trial.arm, math.nan)
+        remaining = 0.0 if status.done else (budget - status.episodes) / rate if rate > 0 else math.nan
+        if math.isnan(remaining):
+            unknown.append(status.trial.key)
+        else:
+            core_hours += remaining
+        rows.append({"trial": status.trial.key, "state": status.state,
+                     "episodes": f"{status.episodes:,} / {budget:,}",
+                     "episodes per hour": "n/a" if math.isnan(status.rate) else f"{status.rate:,.0f}",
+                     "last training evaluation (eval-a / eval-b)": status.last_eval,
+                     "hours left": "n/a" if math.isnan(remaining) else f"{remaining:.1f}"})
+    done = sum(s.done for s in statuses)
+    concurrency = (engine.recorded("max_concurrent") or [os.cpu_count() or 1])[-1]
+    lines = [f"# Study `{study.spec().name}`: {done} of {len(statuses)} trials finished and evaluated", "",
+             markdown_table(rows, list(rows[0]), formatter=str), ""]
+    if done < len(statuses):
+        lines.append(f"The rest: about {core_hours:.1f} trial-hours at the measured rates (a trial not started takes "
+                     f"its arm's median rate), about {core_hours / concurrency:.1f} h of wall-clock at "
+                     f"{concurrency} trials at a time (the last driver's)"
+                     + (f"; not counted, no rate measured for its arm: {', '.join(unknown)}" if unknown else "") + ".")
+    return "\n".join(lines) + "\n"

@@ -57,6 +57,8 @@ MODULES = sorted(path for folder in SOURCES.values() for path in folder.rglob("*
 LAZY_IMPORTS_ALLOWED = {
     ROOT / "uav_marl" / "cli.py": "each command imports torch, SB3, Ray or matplotlib only when it runs, so that "
                                   "`uav-marl --help` and config errors are fast and work without the extras",
+    ROOT / "uav_marl" / "bench" / "accelerator.py": "it runs as a plain script on a GPU machine that has torch "
+                                                   "alone: SB3, gymnasium and the project load only where needed",
 }
 """Application modules allowed to import inside functions, on purpose, each with its reason
 (`test_uav_marl_help_imports_no_torch` checks the CLI's)."""

@@ -257,6 +257,9 @@ class BenchCommand:
     """Instead, profile a shortened quick TD3 trial on the fast update path by part of its loop (environment,
     acting, replay buffer, update, evaluation, checkpoints, logging) against its update alone (8,192 updates:
     minutes on a CPU with bf16 matmul units, about an hour without)."""
+    accelerator: bool = False
+    """Instead, measure TD3 and PPO updates on the GPU (CUDA if present, else the CPU alone) against one CPU core:
+    SB3's, plain torch eager and in a CUDA graph, and K stacked seeds (~2 min)."""
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.limit_minutes) or self.limit_minutes < 0:
@@ -286,6 +289,10 @@ def _bench(argv: Sequence[str]) -> int:
         from uav_marl.bench.td3_loop import run_td3_loop
 
         print(run_td3_loop(command.out))
+    elif command.accelerator:
+        from uav_marl.bench.accelerator import run_accelerator
+
+        print(run_accelerator(command.out))
     elif command.study_overhead:
         from uav_marl.study.engine import require_study_extra
 

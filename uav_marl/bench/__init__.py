@@ -6,6 +6,8 @@ Split by concern:
 - `simulator`: the core step by stage (through `World.stage_calls`), memory, the ParallelEnv
   against mpe2, the native VecEnv against SuperSuit;
 - `plain_td3`: `PlainTD3`, the plain-torch TD3 update loop our TD3 is timed against;
+- `accelerator`: TD3 and PPO updates on a GPU against one CPU core, eager, in a CUDA graph and
+  with K seeds stacked (`StackedTD3`); it runs as a script on a machine with torch alone;
 - `training`: TD3 update rate and training throughput;
 - `time_to_target`: minutes and steps until a run reaches 95% of hover_oracle's R_fair;
 - `td3_update`: TD3 gradient updates/s of plain SB3 against our fp32 and bf16 update paths;
@@ -17,7 +19,7 @@ Split by concern:
 
 Tables come from `uav_marl.tables.markdown_table`. ``uav-marl bench`` runs `run_suite` (or, by
 option, `run_time_to_target`, `run_td3_update`, `run_ppo_update`, `run_td3_loop`,
-`run_study_overhead`, `run_torchrl_env`, each imported from its module when it runs);
+`run_study_overhead`, `run_torchrl_env`, `run_accelerator`, each imported from its module when it runs);
 benchmarks/run_benchmarks.py is the same.
 """
 

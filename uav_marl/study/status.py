@@ -130,9 +130,13 @@ def study_status(study_dir: str | os.PathLike) -> str:
     concurrency = (engine.recorded("max_concurrent") or [os.cpu_count() or 1])[-1]
     lines = [f"# Study `{study.spec().name}`: {done} of {len(statuses)} trials finished and evaluated", "",
              markdown_table(rows, list(rows[0]), formatter=str), ""]
-    if done < len(statuses):
+    counted = len(statuses) - done - len(unknown)
+    if counted:
+        trials = "trial" if concurrency == 1 else "trials"
         lines.append(f"The rest: about {core_hours:.1f} trial-hours at the measured rates (a trial not started takes "
-                     f"its arm's median rate), about {core_hours / concurrency:.1f} h of wall-clock at "
-                     f"{concurrency} trials at a time (the last driver's)"
-                     + (f"; not counted, no rate measured for its arm: {', '.join(unknown)}" if unknown else "") + ".")
+                     f"its arm's median rate), about {core_hours / concurrency:.1f} h of wall-clock at {concurrency} "
+                     f"{trials} at a time (the last driver's).")
+    if unknown:
+        arms = sorted({key.split("/")[0] for key in unknown})
+        lines.append(f"Not estimated: {len(unknown)} trials of arms with no rate measured yet ({', '.join(arms)}).")
     return "\n".join(lines) + "\n"

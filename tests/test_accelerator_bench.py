@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 from torch import nn
 
@@ -33,8 +34,10 @@ def same(stacked: list[torch.Tensor], row: int, net: nn.Sequential) -> bool:
 
 def test_stacked_td3_is_independent_plain_td3_updates():
     torch.manual_seed(0)
-    plains = [PlainTD3(OBS, ACT, HIDDEN, noise=0.0) for _ in range(SEEDS)]
-    stacked = StackedTD3(SEEDS, OBS, ACT, HIDDEN, "cpu", noise=0.0)
+    # Clipping at 50: the scaled-up seed's gradients are clipped, the others' stay below (so a
+    # clipping over all seeds together would shrink theirs). No smoothing noise: its draws differ.
+    plains = [PlainTD3(OBS, ACT, HIDDEN, noise=0.0, max_grad_norm=50.0) for _ in range(SEEDS)]
+    stacked = StackedTD3(SEEDS, OBS, ACT, HIDDEN, "cpu", noise=0.0, max_grad_norm=50.0)
     for k, plain in enumerate(plains):
         load(stacked.actor, k, plain.actor)
         for j, critic in enumerate(plain.critics):
@@ -45,6 +48,8 @@ def test_stacked_td3_is_independent_plain_td3_updates():
                  torch.randn(SEEDS, BATCH, OBS), (torch.rand(SEEDS, BATCH, 1) < 0.1).float()]
         batch[2][1] *= 1000  # one seed's large TD errors: its gradients are clipped, the others' not
         stacked.update(*batch)
+        norms = [torch.cat([p.grad.reshape(SEEDS, -1) for p in stacked.critics], 1).norm(dim=1)]
+        assert norms[0][1] == pytest.approx(50.0, rel=1e-4) and (norms[0][[0, 2]] < 50.0).all()
         for k, plain in enumerate(plains):
             plain.update(*(field[k] for field in batch))
     for k, plain in enumerate(plains):

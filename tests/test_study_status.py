@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import os
@@ -38,10 +39,13 @@ def test_status_names_each_trials_state_and_the_time_left(tmp_path, monkeypatch,
     assert f"| ppo/seed_0 | finished and evaluated | {budget} / {budget} |" in text
     assert f"| ppo/seed_1 | stopped (`study resume` continues it); last checkpoint at {checkpoint} episodes |" in text
     assert "The rest: about" in text
-    # A trial whose lock holder lives on this host is training now.
-    study.run(second).lock_info_file.write_text(json.dumps(
-        {"pid": os.getpid(), "host": socket.gethostname(), "started": "now", "command": "test"}))
-    assert "| ppo/seed_1 | training now; last checkpoint at" in study_status(study.path)
+    # A trial whose lock holder lives on this host is training now; a record older than the
+    # process with its PID is another process's (the PID was reused).
+    for started, state in ((datetime.datetime.now(datetime.UTC), "training now"),
+                           (datetime.datetime(2000, 1, 1, tzinfo=datetime.UTC), "stopped")):
+        study.run(second).lock_info_file.write_text(json.dumps(
+            {"pid": os.getpid(), "host": socket.gethostname(), "started": started.isoformat(), "command": "test"}))
+        assert f"| ppo/seed_1 | {state}" in study_status(study.path)
     # Not started: no run directory.
     shutil.rmtree(study.run(second).path)
     assert "| ppo/seed_1 | not started | 0 / " in study_status(study.path)

@@ -193,8 +193,8 @@ def test_a_second_ctrl_c_aborts_at_once(tmp_path, monkeypatch):
 
 
 def test_a_stop_signal_ignored_from_the_start_stays_ignored(tmp_path, monkeypatch):
-    """A background job (``cmd &``, ``nohup``) starts with SIGINT ignored: a Ctrl-C meant for the
-    shell does not stop it, and training leaves the signal as it found it."""
+    """A job a script starts in the background (``cmd &``) starts with SIGINT ignored: a Ctrl-C
+    meant for the shell does not stop it, and training leaves the signal as it found it."""
     config = make_train_config("smoke", run__episodes=8, run__checkpoint_every_episodes=4)
     original = EpisodeRecorder._on_step
 

@@ -329,6 +329,10 @@ class RunDir:
         """The manifest (a one-line error naming the directory if it is missing or unreadable)."""
         return self._parse_manifest(self._manifest_bytes())
 
+    def checkpoint_episodes(self) -> int:
+        """Training episodes at the run's last checkpoint (0 before its first, or not a run yet)."""
+        return int(self.manifest().get("progress", {}).get("episodes", 0)) if self.is_run() else 0
+
     def _manifest_bytes(self) -> bytes:
         self.check_run()
         try:

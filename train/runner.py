@@ -6,8 +6,8 @@ evaluations and checkpoints happen there. The framework's side of the run (envir
 one chunk of training, what a checkpoint holds for it) is the `uav_marl.train.learners.Learner` that
 the run's algorithm builds. Ctrl-C (SIGINT) or SIGTERM (``kill``, a batch scheduler's pre-emption
 notice, a session's end) finishes the current chunk, checkpoints and exits; a second one aborts at
-once (the last checkpoint stands). A signal the process was started ignoring (``nohup``, a
-background job's SIGINT) stays ignored.
+once (the last checkpoint stands). A signal the process was started ignoring (SIGINT in a job a
+script started with ``&``) stays ignored.
 
 The run directory's layout and lock are `uav_marl.train.rundir.RunDir`'s. A resume trusts only
 what the run wrote: config.yaml must be the config the run recorded (a digest in the manifest,
@@ -341,7 +341,7 @@ class Trainer:
                 raise KeyboardInterrupt
             self.interrupted = True
             print(f"\nuav-marl: {signal.Signals(signum).name}: finishing the current episodes, then saving a "
-                  "checkpoint (Ctrl-C again to abort without saving)", file=sys.stderr)
+                  "checkpoint (Ctrl-C or SIGTERM again to abort without saving)", file=sys.stderr)
 
         return {signum: signal.signal(signum, on_stop) for signum in STOP_SIGNALS
                 if signal.getsignal(signum) is not signal.SIG_IGN}

@@ -221,7 +221,7 @@ def _trained(run_dir: Path) -> int:
     if run.finished():
         print(run_dir)
         return 0
-    episodes = run.manifest().get("progress", {}).get("episodes", 0)
+    episodes = run.checkpoint_episodes()
     print(f"uav-marl: interrupted at episode {episodes} of {run.config().run.episodes}; continue with: "
           f"uav-marl train --resume {run_dir}", file=sys.stderr)
     return INTERRUPTED

@@ -76,7 +76,7 @@ def clip_per_seed(params: Sequence[torch.Tensor], seeds: int, max_norm: float) -
     dimension: `seeds` times that seed's networks, seed-major)."""
     squares = sum(p.grad.reshape(seeds, -1).square().sum(1) for p in params)
     scale = (max_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
-    for p in params:  # expand, not repeat_interleave: nothing here may wait on the device (CUDA graphs)
+    for p in params:
         p.grad.view(seeds, -1).mul_(scale[:, None])
 
 
@@ -219,7 +219,12 @@ def stacked_td3_rate(seeds: int, device: str | torch.device, pairs: int, repeats
         for _ in range(pairs):
             step()
 
-    return 2 * pairs / _timed(run, device, repeats)
+    before = td3.actor[0].detach().clone()
+    seconds = _timed(run, device, repeats)
+    after = td3.actor[0].detach()
+    if not (torch.isfinite(after).all() and not torch.equal(before, after)):  # the replays did update
+        raise RuntimeError(f"the {'graphed' if graphed else 'eager'} updates left the actor unchanged or not finite")
+    return 2 * pairs / seconds
 
 
 def sb3_rates(device: str, updates: int, repeats: int, ppo_epochs: int = 10) -> dict[str, float]:
@@ -270,7 +275,7 @@ def accelerator_rates(device: str, seeds: Sequence[int] = (1, 4, 16, 64), quick:
     """Every measurement of the module on `device` and on the CPU (one thread), as rows."""
     torch.set_num_threads(1)
     pairs, repeats, updates = (5, 2, 20) if quick else (100, 5, 300)
-    cpu_seeds = [k for k in seeds if k <= 4]
+    cpu_seeds = sorted({1, *(k for k in seeds if k <= 4)})  # one seed: the reference of the ratios
     errors: dict[str, str] = {}
     rows = []
     devices = ["cpu"] if device == "cpu" else [device, "cpu"]
@@ -281,8 +286,9 @@ def accelerator_rates(device: str, seeds: Sequence[int] = (1, 4, 16, 64), quick:
             rate = sb3[name] if isinstance(sb3, dict) else math.nan
             rows.append({"update": label, "device": where, "seeds": 1, "updates/s per seed": rate,
                          "seed-updates/s": rate})
-        for k in seeds if where != "cpu" else cpu_seeds:
-            for graphed in (False, True) if where.startswith("cuda") else (False,):
+        # Graph captures last: a failed one can leave the device unusable for what follows.
+        for graphed in (False, True) if where.startswith("cuda") else (False,):
+            for k in seeds if where != "cpu" else cpu_seeds:
                 count = pairs if where != "cpu" else max(2, pairs // 10)
                 rate = _guarded(f"stacked TD3 K={k} {'graph' if graphed else 'eager'} on {where}",
                                 lambda k=k, g=graphed, w=where, n=count: stacked_td3_rate(k, w, n, repeats, g), errors)

@@ -56,10 +56,6 @@ def archived_paths(run: RunDir) -> list[Path]:
     return [*curve_paths(run), run.final_model, run.final_eval_dir]
 
 
-def _episodes(run: RunDir) -> int:
-    """Episodes at the run's last checkpoint."""
-    return run.manifest().get("progress", {}).get("episodes", 0)
-
 
 def trial_state(run: RunDir) -> str:
     """A trial's state in words, for ARCHIVE.md (`FINISHED`: `trial_done`)."""
@@ -68,7 +64,7 @@ def trial_state(run: RunDir) -> str:
     if not run.is_run():
         return "not started" if not run.exists() else "started, no checkpoint yet"
     if not run.finished():
-        return f"training, {_episodes(run)} episodes at its last checkpoint"
+        return f"training, {run.checkpoint_episodes()} episodes at its last checkpoint"
     return "finished, final evaluation not done"
 
 
@@ -117,11 +113,14 @@ def _archive_trial(run: RunDir, archive: StudyDir, trial: Trial) -> str:
     if state == FINISHED:
         _copy_trial(run, archive, trial, archived_paths(run))
         return ARCHIVED
-    if kept.is_run() and (not run.is_run() or _episodes(run) < _episodes(kept)):
-        return (f"curve so far kept from an earlier archive ({_episodes(kept)} episodes; the study's trial: "
+    if kept.is_run() and (not run.is_run() or run.checkpoint_episodes() < kept.checkpoint_episodes()):
+        return (f"curve so far kept from an earlier archive ({kept.checkpoint_episodes()} episodes; the study's trial: "
                 f"{state})")
-    if run.is_run():
+    if run.is_run() and not run.finished():
         _copy_trial(run, archive, trial, curve_paths(run))
+        if kept.finished():  # it finished while being copied: a finished manifest without its model
+            shutil.rmtree(kept.path)
+            return "not archived: it finished while being archived (archive again to take it whole)"
         return f"curve so far: {state} (not resumable from here)"
     return f"not archived: {state}"
 

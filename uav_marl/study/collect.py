@@ -139,7 +139,7 @@ def _in_progress_points(run: RunDir) -> pd.DataFrame | None:
     written, and a resume writes them again); None before its first checkpoint."""
     if not run.is_run() or not run.metrics_csv("eval").is_file():
         return None
-    return evaluation_points(run, up_to=run.manifest().get("progress", {}).get("episodes", 0))
+    return evaluation_points(run, up_to=run.checkpoint_episodes())
 
 
 def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progress: bool = True) -> StudyData:

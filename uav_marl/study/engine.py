@@ -101,10 +101,10 @@ class StudyInterrupted(KeyboardInterrupt):
 @contextlib.contextmanager
 def sigterm_as_ctrl_c() -> Iterator[None]:
     """SIGTERM (``kill``, a scheduler, a session's end) takes Ctrl-C's way out of a driver: its Ray
-    is shut down and it says how to resume, rather than dying with the Ray it started. In the main
-    thread only (where signals are handled), unless the process was started ignoring SIGTERM."""
-    if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGTERM) is signal.SIG_IGN):
+    is shut down and it says how to resume, rather than exiting at once through the handler that
+    ``ray.init`` installed (and leaving that Ray to the next driver). In the main thread only (where
+    signals are handled)."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.signal(signal.SIGTERM, signal.default_int_handler)

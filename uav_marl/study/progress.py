@@ -49,11 +49,7 @@ class StudyProgress:
                 done, episodes = done + 1, episodes + total
             elif run.exists():
                 running += 1
-                if not checkpointed:
-                    trained = run.train_rows()
-                else:
-                    trained = run.manifest().get("progress", {}).get("episodes", 0) if run.is_run() else 0
-                episodes += min(total, trained)
+                episodes += min(total, run.checkpoint_episodes() if checkpointed else run.train_rows())
         return done, running, episodes
 
     def refresh(self) -> None:

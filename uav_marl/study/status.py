@@ -9,6 +9,7 @@ driver's trials at a time. Rates are wall-clock, so they include whatever else r
 
 from __future__ import annotations
 
+import datetime
 import math
 import os
 import socket
@@ -18,6 +19,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 
+from uav_marl.study.collect import evaluation_points
 from uav_marl.study.spec import Trial
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir, trial_done
 from uav_marl.tables import markdown_table
@@ -60,24 +62,29 @@ def episode_rate(rows: pd.DataFrame, window: float = RATE_WINDOW_SECONDS) -> flo
 
 def _holder_alive(run: RunDir) -> bool | None:
     """Whether the process that recorded itself as the run's lock holder still lives (None: it ran
-    on another host, so this cannot tell)."""
+    on another host, so this cannot tell). A process started after the record is another one that
+    was given the same PID."""
     holder = run.lock_holder()
     if holder.pid is None:
         return False
     if holder.host != socket.gethostname():
         return None
-    return psutil.pid_exists(holder.pid)
+    try:
+        started = datetime.datetime.fromisoformat(holder.started).timestamp()
+        return psutil.Process(holder.pid).create_time() <= started + 1.0
+    except (psutil.Error, ValueError):
+        return False
 
 
 def _last_eval(run: RunDir) -> str:
-    path = run.metrics_csv("eval")
-    if not path.is_file():
+    """The last training evaluation's R_fair per scenario (the mean over its episodes)."""
+    if not run.metrics_csv("eval").is_file():
         return "n/a"
-    rows = pd.read_csv(path, on_bad_lines="skip").dropna(subset=["r_fair"])
-    if not len(rows):
+    points = evaluation_points(run)
+    if not len(points):
         return "n/a"
-    last = rows[rows["episode"] == rows["episode"].max()].groupby("scenario")["r_fair"].mean()
-    return " / ".join(f"{last[s]:.2f}" for s in sorted(last.index)) + f" at {int(rows['episode'].max()):,}"
+    last = points[points["episode"] == points["episode"].max()].set_index("scenario")["r_fair"]
+    return " / ".join(f"{last[s]:.2f}" for s in sorted(last.index)) + f" at {int(points['episode'].max()):,}"
 
 
 def trial_status(study: StudyDir, trial: Trial, engine: EngineRecord) -> TrialStatus:
@@ -96,23 +103,24 @@ def trial_status(study: StudyDir, trial: Trial, engine: EngineRecord) -> TrialSt
         state = "not started"
     elif run.is_run() and run.finished():
         state = "trained; final evaluation not done (the next `study resume` or `study report` runs it)"
+    elif study.is_archive():
+        state = f"its curve so far, to {run.checkpoint_episodes():,} episodes (an archive keeps no checkpoint)"
     else:
         alive = _holder_alive(run) if run.lock_info_file.exists() else False
-        checkpoint = run.manifest().get("progress", {}).get("episodes", 0) if run.is_run() else 0
         where = ("training now" if alive else "training on another host (not checked)" if alive is None else
                  "stopped (`study resume` continues it)")
-        state = f"{where}; last checkpoint at {checkpoint:,} episodes"
+        state = f"{where}; last checkpoint at {run.checkpoint_episodes():,} episodes"
     return TrialStatus(trial, state, episodes, rate, _last_eval(run) if run.path.is_dir() else "n/a", done)
 
 
 def study_status(study_dir: str | os.PathLike) -> str:
     """The status of every trial of the study in `study_dir`, and an estimate of the rest, as text."""
     study = StudyDir(Path(study_dir)).check_study()
-    engine = study.read_engine()
+    engine = study.read_engine() if study.started() else EngineRecord()
     statuses = [trial_status(study, trial, engine) for trial in study.trials(engine, strict=False)]
     arm_rates = pd.DataFrame([{"arm": s.trial.arm, "rate": s.rate} for s in statuses]).dropna()
     arm_rate = arm_rates.groupby("arm")["rate"].median().to_dict()
-    rows, core_hours, unknown = [], 0.0, []
+    rows, core_hours, longest, unknown = [], 0.0, 0.0, []
     for status in statuses:
         budget = status.trial.config.run.episodes
         rate = status.rate if status.rate > 0 else arm_rate.get(status.trial.arm, math.nan)
@@ -120,7 +128,7 @@ def study_status(study_dir: str | os.PathLike) -> str:
         if math.isnan(remaining):
             unknown.append(status.trial.key)
         else:
-            core_hours += remaining
+            core_hours, longest = core_hours + remaining, max(longest, remaining)
         rows.append({"trial": status.trial.key, "state": status.state,
                      "episodes": f"{status.episodes:,} / {budget:,}",
                      "episodes per hour": "n/a" if math.isnan(status.rate) else f"{status.rate:,.0f}",
@@ -133,9 +141,10 @@ def study_status(study_dir: str | os.PathLike) -> str:
     counted = len(statuses) - done - len(unknown)
     if counted:
         trials = "trial" if concurrency == 1 else "trials"
+        wall = max(core_hours / concurrency, longest)  # no trial finishes sooner than its own time left
         lines.append(f"The rest: about {core_hours:.1f} trial-hours at the measured rates (a trial not started takes "
-                     f"its arm's median rate), about {core_hours / concurrency:.1f} h of wall-clock at {concurrency} "
-                     f"{trials} at a time (the last driver's).")
+                     f"its arm's median rate), about {wall:.1f} h of wall-clock at {concurrency} {trials} at a time "
+                     "(the last driver's).")
     if unknown:
         arms = sorted({key.split("/")[0] for key in unknown})
         lines.append(f"Not estimated: {len(unknown)} trials of arms with no rate measured yet ({', '.join(arms)}).")

@@ -211,6 +211,8 @@ class StudyDir:
         first, then removed)."""
         partial, target = self.copying_dir(trial), self.trial_dir(trial)
         replaced = target.with_name(f".{target.name}.replaced")
+        if replaced.exists() and not target.exists():  # a copy stopped between its two renames
+            os.replace(replaced, target)
         for leftover in (partial, replaced):
             shutil.rmtree(leftover, ignore_errors=True)
         copy(partial)

@@ -186,10 +186,11 @@ def test_a_second_ctrl_c_aborts_at_once(tmp_path, monkeypatch):
         return True
 
     monkeypatch.setattr(EpisodeRecorder, "_on_step", interrupt)
+    sigterm = signal.getsignal(signal.SIGTERM)  # SIG_DFL, or Ray's if a test before started Ray here
     with pytest.raises(KeyboardInterrupt):
         train(config, tmp_path / "run")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) is sigterm  # both handlers put back
 
 
 def test_a_stop_signal_ignored_from_the_start_stays_ignored(tmp_path, monkeypatch):

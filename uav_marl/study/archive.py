@@ -56,7 +56,6 @@ def archived_paths(run: RunDir) -> list[Path]:
     return [*curve_paths(run), run.final_model, run.final_eval_dir]
 
 
-
 def trial_state(run: RunDir) -> str:
     """A trial's state in words, for ARCHIVE.md (`FINISHED`: `trial_done`)."""
     if trial_done(run):

@@ -275,23 +275,24 @@ def accelerator_rates(device: str, seeds: Sequence[int] = (1, 4, 16, 64), quick:
     """Every measurement of the module on `device` and on the CPU (one thread), as rows."""
     torch.set_num_threads(1)
     pairs, repeats, updates = (5, 2, 20) if quick else (100, 5, 300)
-    cpu_seeds = sorted({1, *(k for k in seeds if k <= 4)})  # one seed: the reference of the ratios
+    # Per device: pairs of updates, SB3 updates, seed counts. The CPU takes a tenth of the work
+    # and at most 4 seeds, always with one seed: the reference of the ratios.
+    plans = {device: (pairs, updates, list(seeds))} if device != "cpu" else {}
+    plans["cpu"] = (max(2, pairs // 10), max(10, updates // 10), sorted({1, *(k for k in seeds if k <= 4)}))
     errors: dict[str, str] = {}
     rows = []
-    devices = ["cpu"] if device == "cpu" else [device, "cpu"]
-    for where in devices:
-        sb3 = _guarded(f"sb3 on {where}", lambda where=where: sb3_rates(where, updates if where != "cpu" else
-                                                                        max(10, updates // 10), repeats), errors)
+    for where, (n_pairs, n_updates, counts) in plans.items():
+        sb3 = _guarded(f"sb3 on {where}", lambda w=where, n=n_updates: sb3_rates(w, n, repeats), errors)
         for name, label in (("sb3_td3", "SB3 TD3 train(), batch 256"), ("sb3_ppo", "SB3 PPO train(), minibatch 512")):
             rate = sb3[name] if isinstance(sb3, dict) else math.nan
             rows.append({"update": label, "device": where, "seeds": 1, "updates/s per seed": rate,
                          "seed-updates/s": rate})
         # Graph captures last: a failed one can leave the device unusable for what follows.
         for graphed in (False, True) if where.startswith("cuda") else (False,):
-            for k in seeds if where != "cpu" else cpu_seeds:
-                count = pairs if where != "cpu" else max(2, pairs // 10)
+            for k in counts:
                 rate = _guarded(f"stacked TD3 K={k} {'graph' if graphed else 'eager'} on {where}",
-                                lambda k=k, g=graphed, w=where, n=count: stacked_td3_rate(k, w, n, repeats, g), errors)
+                                lambda k=k, g=graphed, w=where, n=n_pairs: stacked_td3_rate(k, w, n, repeats, g),
+                                errors)
                 rows.append({"update": f"TD3 in plain torch, {'one CUDA graph per pair' if graphed else 'eager'}",
                              "device": where, "seeds": k, "updates/s per seed": rate, "seed-updates/s": rate * k})
     reference = {r["update"]: r["seed-updates/s"] for r in rows if r["device"] == "cpu" and r["seeds"] == 1}

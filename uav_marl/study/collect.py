@@ -134,11 +134,11 @@ def evaluation_points(run: RunDir, up_to: float = math.inf) -> pd.DataFrame:
         reward=("reward", "mean"))
 
 
-def _in_progress_points(run: RunDir) -> pd.DataFrame | None:
+def _in_progress_points(run: RunDir) -> pd.DataFrame:
     """A training run's evaluation points as of its last checkpoint (the rows after it may be half
-    written, and a resume writes them again); None before its first checkpoint."""
+    written, and a resume writes them again); none before its first checkpoint."""
     if not run.is_run() or not run.metrics_csv("eval").is_file():
-        return None
+        return pd.DataFrame(columns=CURVE_COLUMNS)
     return evaluation_points(run, up_to=run.checkpoint_episodes())
 
 
@@ -156,7 +156,7 @@ def collect(study_dir: str | os.PathLike, episodes: int = FINAL_EPISODES, progre
         if not run.finished():
             missing.append(trial.key)
             points = _in_progress_points(run)
-            if points is not None and len(points):
+            if len(points):
                 in_progress.append(points.assign(**key))
             continue
         info = final_evaluation(run.path, episodes=episodes)

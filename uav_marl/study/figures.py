@@ -92,13 +92,15 @@ def in_progress_figure(data: StudyData) -> Figure:
     of eval-a and eval-b), over every finished arm's IQM curve (dashed)."""
     arms = list(dict.fromkeys(data.in_progress["arm"]))
     colours = _arm_colours(list(dict.fromkeys([*data.arms, *arms])))
+    finished = {}
+    for other in data.arms:
+        episodes, tensor = curve_tensor(data.curves, other)
+        finished[other] = episodes, [stats.iqm(tensor[..., k]) for k in range(len(episodes))]
     figure = Figure(figsize=(4.5 * len(arms), 3.4))
     axes = np.atleast_1d(figure.subplots(1, len(arms), sharey=True))
     for ax, arm in zip(axes, arms, strict=True):
-        for other in data.arms:
-            episodes, tensor = curve_tensor(data.curves, other)
-            ax.plot(episodes, [stats.iqm(tensor[..., k]) for k in range(len(episodes))], color=colours[other],
-                    ls="--", lw=1, label=f"{other} (finished, IQM)")
+        for other, (episodes, iqms) in finished.items():
+            ax.plot(episodes, iqms, color=colours[other], ls="--", lw=1, label=f"{other} (finished, IQM)")
         rows = data.in_progress[data.in_progress["arm"] == arm].groupby(["seed", "episode"], as_index=False)[
             "r_fair"].mean()
         for k, (seed, group) in enumerate(rows.groupby("seed")):

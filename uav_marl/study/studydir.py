@@ -11,7 +11,8 @@
     tune/<experiment>/       Tune's logs of each driver (local storage; never read back)
     report/                  written by `uav-marl study report`
     ARCHIVE.md               only in an archive (`uav_marl.study.archive`): finished trials without
-                             checkpoints, which no driver trains into
+                             checkpoints and the curves of those still training, which no driver
+                             trains into
 
 The engine, the final evaluation, the report, the demo and the benchmarks reach these files
 through `StudyDir` (and a trial's own files through `RunDir`), so a change of layout is a change

@@ -374,18 +374,20 @@ def test_killed_study_resumes_from_its_run_directories_alone(tmp_path):
 
 @pytest.mark.slow
 def test_sigterm_stops_a_study_driver_as_ctrl_c_does(tmp_path):
-    """`kill DRIVER` (SIGTERM) takes Ctrl-C's way out: the driver shuts its Ray down, says how to
-    resume and exits 130; `study resume` then finishes the trial from its checkpoint."""
-    spec = tiny_spec(seeds=[0], arms={"ppo": {"run": {"algo": "ppo"}}}, compare=[],
-                     overrides={"run": {"episodes": 24, "checkpoint_every_episodes": 4}})
+    """`kill DRIVER` (SIGTERM) takes Ctrl-C's way out without losing the trial's work: the trial
+    training checkpoints after its current episodes (no periodic checkpoint comes before the end
+    here), the one not started returns at once, the driver shuts its Ray down, says how to resume
+    and exits 130; `study resume` then finishes both, from that checkpoint and from the start."""
+    spec = tiny_spec(seeds=[0, 1], arms={"ppo": {"run": {"algo": "ppo"}}}, compare=[],
+                     overrides={"run": {"episodes": 24, "checkpoint_every_episodes": 24}})
     spec_file = write_spec(tmp_path / "term.yaml", spec)
     study = tmp_path / "study"
-    driver = subprocess.Popen([*CLI, "study", "run", str(spec_file), "--out", str(study)],
+    driver = subprocess.Popen([*CLI, "study", "run", str(spec_file), "--out", str(study), "--max-concurrent", "1"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    run = RunDir(StudyDir(study).trial_dir(load_spec(spec_file).trials()[0]))
+    runs = [RunDir(StudyDir(study).trial_dir(t)) for t in load_spec(spec_file).trials()]
     try:
         deadline = time.monotonic() + 300
-        while not (run.is_run() and run.manifest()["checkpoints"]):
+        while not any(r.metrics_rows("train") for r in runs):  # one trial training, its first chunk done
             assert driver.poll() is None and time.monotonic() < deadline, "the study ended before it could be stopped"
             time.sleep(0.2)
         driver.terminate()
@@ -393,10 +395,15 @@ def test_sigterm_stops_a_study_driver_as_ctrl_c_does(tmp_path):
     finally:
         _kill_tree(driver.pid)
     assert driver.returncode == 130, stderr[-3000:]
-    assert f"uav-marl study resume {study}" in stderr and not run.finished()
+    assert f"uav-marl study resume {study}" in stderr and "save a checkpoint after their current episodes" in stderr
+    assert "had not saved a checkpoint" not in stderr  # every trial stopped in time
+    trained, waiting = sorted(runs, key=lambda r: -r.metrics_rows("train"))
+    assert not trained.finished() and 0 < trained.checkpoint_episodes() < 24 and not trained.stop_requested()
+    assert not waiting.is_run()  # returned before it began; its request waits for the next driver to drop it
     assert not ray_processes(study), "the stopped driver left its Ray running"
     run_cli("study", "resume", str(study))
-    assert run.finished() and len(pd.read_csv(run.train_csv)) == 24
+    for run in runs:
+        assert run.finished() and len(pd.read_csv(run.train_csv)) == 24 and not run.stop_requested()
 
 
 @pytest.mark.slow

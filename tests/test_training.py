@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from typing import ClassVar
 
 import numpy as np
@@ -212,6 +213,36 @@ def test_a_stop_signal_ignored_from_the_start_stays_ignored(tmp_path, monkeypatc
     finally:
         signal.signal(signal.SIGINT, previous)
     assert not trainer.interrupted and RunDir(tmp_path / "run").finished()
+
+
+def test_a_stop_request_stops_a_run_that_no_signal_reaches(tmp_path, monkeypatch):
+    """A study's trial trains in a Ray worker's thread, where no signal handler can be installed: a
+    stop request in its run directory stops it as Ctrl-C would (the chunk, a checkpoint, no final
+    model), the request is gone after, and the resumed run equals one never stopped."""
+    config = make_train_config("smoke", run__algo="td3", run__episodes=8, run__checkpoint_every_episodes=8)
+    reference = train(config, tmp_path / "reference")
+    original = EpisodeRecorder._on_step
+    run = RunDir(tmp_path / "stopped")
+    sent = []
+
+    def request_once(self):
+        if self.episodes >= 2 and not sent:  # during the second chunk
+            sent.append(True)
+            run.request_stop("the test")
+        return original(self)
+
+    monkeypatch.setattr(EpisodeRecorder, "_on_step", request_once)
+    trainer = Trainer(config, run.path)
+    worker = threading.Thread(target=trainer.train)
+    worker.start()
+    worker.join(timeout=600)
+    assert trainer.interrupted and not run.finished() and not run.stop_requested()
+    assert run.checkpoint_episodes() == 4  # that chunk, then a checkpoint before the periodic one at 8
+    monkeypatch.setattr(EpisodeRecorder, "_on_step", original)
+    resume(run.path)
+    assert run.finished() and not run.stop_requested()
+    for kind in ("train", "eval"):
+        pd.testing.assert_frame_equal(metrics(run.path, kind), metrics(reference, kind))
 
 
 def test_run_dir_is_not_overwritten(tmp_path):

@@ -6,6 +6,7 @@
     manifest.json          versions, seed, command, progress, checkpoints with checksums
     run.lock               an OS file lock held by the one process training here
     run.lock.json          who holds it (PID, host, start time, command)
+    stop.request           present while someone asks the holder to checkpoint and stop
     metrics/train.csv      one row per training episode
     metrics/eval.csv       one row per evaluation episode (eval-a, eval-b) at each evaluation point
     tb/                    TensorBoard logs (our metrics and SB3's losses)
@@ -48,6 +49,7 @@ from typing import Any
 
 import filelock
 import pandas as pd
+import psutil
 
 from uav_marl.config import ConfigError, atomic_write_text, sha256
 from uav_marl.train.config import TrainConfig, load_train_config, save_train_config
@@ -318,7 +320,7 @@ class RunDir:
             raise FileExistsError(f"{self.path} already holds a run; resume it with --resume "
                                   f"{self.path} or choose another --run-dir")
         if self.path.is_dir() and not self.exists():
-            ours = {self.lock_file.name, self.lock_info_file.name}
+            ours = {self.lock_file.name, self.lock_info_file.name, self.stop_request_file.name}
             others = sorted(p.name for p in self.path.iterdir() if p.name not in ours)
             if others:
                 shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
@@ -554,6 +556,41 @@ class RunDir:
         return removed
 
     # --- the writer lock --------------------------------------------------------------------------
+
+    @property
+    def stop_request_file(self) -> Path:
+        return self.path / "stop.request"
+
+    def request_stop(self, reason: str) -> None:
+        """Ask the process training here to finish its chunk, checkpoint and stop (`Trainer` looks
+        at every chunk boundary); the way to stop a run that no signal reaches, such as a study's
+        trial in a Ray worker's thread."""
+        write_text(self.stop_request_file, reason + "\n")
+
+    def stop_requested(self) -> bool:
+        return self.stop_request_file.is_file()
+
+    def clear_stop_request(self) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            self.stop_request_file.unlink()
+
+    def holder_alive(self) -> bool | None:
+        """Whether a process holds the lock now, by its record: False if none is recorded or the
+        recorded process is gone (a killed holder leaves its record), None if it ran on another host
+        (its PID cannot be checked from here). A process started after the record is another one
+        that was given the same PID."""
+        if not self.lock_info_file.exists():
+            return False
+        holder = self.lock_holder()
+        if holder.pid is None:
+            return False
+        if holder.host != socket.gethostname():
+            return None
+        try:
+            started = datetime.datetime.fromisoformat(holder.started).timestamp()
+            return psutil.Process(holder.pid).create_time() <= started + 1.0
+        except (psutil.Error, ValueError):
+            return False
 
     def lock_holder(self) -> LockHolder:
         """What the current holder recorded about itself (best effort)."""

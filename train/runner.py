@@ -7,7 +7,9 @@ one chunk of training, what a checkpoint holds for it) is the `uav_marl.train.le
 the run's algorithm builds. Ctrl-C (SIGINT) or SIGTERM (``kill``, a batch scheduler's pre-emption
 notice, a session's end) finishes the current chunk, checkpoints and exits; a second one aborts at
 once (the last checkpoint stands). A signal the process was started ignoring (SIGINT in a job a
-script started with ``&``) stays ignored.
+script started with ``&``) stays ignored. A run that no signal reaches (a study's trial, in a
+thread of a Ray worker) stops the same way at a stop request in its run directory
+(`RunDir.request_stop`), which it removes once it has stopped.
 
 The run directory's layout and lock are `uav_marl.train.rundir.RunDir`'s. A resume trusts only
 what the run wrote: config.yaml must be the config the run recorded (a digest in the manifest,
@@ -268,6 +270,9 @@ class Trainer:
         try:
             while state["chunk"] < total_chunks and not self.interrupted:
                 rows = learner.learn(bar)
+                if not self.interrupted and self.run.stop_requested():
+                    self.interrupted = True
+                    logger.warning(f"{self.run_dir}: stop requested; saving a checkpoint after these episodes")
                 state["chunk"] += 1
                 state["episodes"] += len(rows)
                 state["wall_seconds"] = time.perf_counter() - started
@@ -293,6 +298,7 @@ class Trainer:
             bar.close()
             log.close()
         if self.interrupted:
+            self.run.clear_stop_request()
             logger.warning(f"interrupted after {state['episodes']} episodes; checkpoint saved. "
                   f"Continue with: uav-marl train --resume {self.run_dir}")
             return False

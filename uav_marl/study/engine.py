@@ -10,6 +10,9 @@ as ``train --resume`` does. So a study directory handed over by someone else run
 theirs, a kill at any moment leaves nothing half-restorable, and a resume may change
 `max_concurrent` (engine.json records each driver's).
 
+A driver's first Ctrl-C or SIGTERM lets its trials checkpoint before it stops
+(`uav_marl.study.stopping`).
+
 The study directory's layout, its lock and engine.json are `uav_marl.study.studydir.StudyDir`'s.
 """
 
@@ -22,12 +25,10 @@ import importlib.util
 import logging
 import os
 import shutil
-import signal
 import tempfile
-import threading
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,7 @@ from uav_marl.provenance import cpu_model
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation
 from uav_marl.study.progress import StudyProgress
 from uav_marl.study.spec import StudySpec, Trial, load_spec
+from uav_marl.study.stopping import GracefulStop, clear_stop_requests
 from uav_marl.study.studydir import EngineRecord, StudyDir, trial_done
 from uav_marl.train.config import train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
@@ -77,9 +79,12 @@ def train_trial(params: dict[str, Any]) -> None:
     config = train_config_from_dict(params["config"])
 
     def hook(state: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
-        tune.report(_eval_metrics(state, rows))  # no Tune checkpoint: the run directory is the state
+        if not run.stop_requested():  # a stopped driver takes no more reports: Tune's would block for good
+            tune.report(_eval_metrics(state, rows))  # no Tune checkpoint: the run directory is the state
         return False
 
+    if run.stop_requested():  # its driver was stopped before this trial began
+        return
     if run.exists() and not (run.is_run() and (run.manifest().get("checkpoints") or run.finished())):
         shutil.rmtree(run.path)  # died before its first checkpoint: a fresh start is the same run
     if run.is_run() and not run.finished():
@@ -90,28 +95,10 @@ def train_trial(params: dict[str, Any]) -> None:
     if not run.is_run():
         Trainer(config, run.path, command=f"uav-marl study (trial {params['arm']}/seed_{params['seed']})").train(
             stop=hook)
+    if not run.finished():  # stopped by its driver (`uav_marl.study.stopping`) after a checkpoint
+        return
     final_evaluation(run.path, episodes=params.get("final_episodes", FINAL_EPISODES))
     tune.report({"done": True, **run.manifest().get("progress", {})})
-
-
-class StudyInterrupted(KeyboardInterrupt):
-    """A study driver was interrupted (Ctrl-C or SIGTERM); its trials resume with `uav-marl study resume`."""
-
-
-@contextlib.contextmanager
-def sigterm_as_ctrl_c() -> Iterator[None]:
-    """SIGTERM (``kill``, a scheduler, a session's end) takes Ctrl-C's way out of a driver: its Ray
-    is shut down and it says how to resume, rather than exiting at once through the handler that
-    ``ray.init`` installed (and leaving that Ray to the next driver). In the main thread only (where
-    signals are handled)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def ray_temp_dir(study_dir: Path) -> Path:
@@ -192,19 +179,22 @@ def _trainable() -> Any:
 def _run(trials: list[Trial], pending: list[Trial], study: StudyDir, tuner: Any, show_progress: bool,
          connected: bool) -> Path:
     study_dir = study.path
-    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C ends the driver; Tune's restore hint does not apply
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C is GracefulStop's; Tune's restore hint does not apply
+    stop = GracefulStop(study, pending)
     try:
-        with sigterm_as_ctrl_c():
+        with stop:
             if show_progress:
                 with StudyProgress([study.trial_dir(t) for t in trials], [t.config.run.episodes for t in trials]):
                     results = tuner.fit()
             else:
                 results = tuner.fit()
-    except KeyboardInterrupt:
-        raise StudyInterrupted(f"study interrupted; continue it with: uav-marl study resume {study_dir}") from None
+    except KeyboardInterrupt:  # a second signal, or the wait's end: trials still training lose their chunk
+        raise stop.interrupted(aborted=True) from None
     finally:
         if connected:  # a Ray this call started (or joined) is let go again
             ray.shutdown()
+    if stop.requested:
+        raise stop.interrupted(aborted=False)
     failed = [r for r in results if r.error is not None]
     if failed:
         raise RuntimeError(f"{len(failed)} of {len(pending)} trials failed; first error: {failed[0].error}")
@@ -220,6 +210,7 @@ def _launch(spec: StudySpec, trials: list[Trial], study: StudyDir, engine: Engin
     if not pending:
         logger.info(f"{study}: every trial has finished")
         return study.path
+    clear_stop_requests(study, pending)  # left by a driver killed while its trials stopped
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency, study.path)
     name = experiment_name(spec.name)

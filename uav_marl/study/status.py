@@ -9,15 +9,12 @@ driver's trials at a time. Rates are wall-clock, so they include whatever else r
 
 from __future__ import annotations
 
-import datetime
 import math
 import os
-import socket
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
-import psutil
 
 from uav_marl.study.collect import evaluation_points
 from uav_marl.study.spec import Trial
@@ -60,22 +57,6 @@ def episode_rate(rows: pd.DataFrame, window: float = RATE_WINDOW_SECONDS) -> flo
     return (last["episode"] - start["episode"]) / seconds * 3600 if seconds > 0 else math.nan
 
 
-def _holder_alive(run: RunDir) -> bool | None:
-    """Whether the process that recorded itself as the run's lock holder still lives (None: it ran
-    on another host, so this cannot tell). A process started after the record is another one that
-    was given the same PID."""
-    holder = run.lock_holder()
-    if holder.pid is None:
-        return False
-    if holder.host != socket.gethostname():
-        return None
-    try:
-        started = datetime.datetime.fromisoformat(holder.started).timestamp()
-        return psutil.Process(holder.pid).create_time() <= started + 1.0
-    except (psutil.Error, ValueError):
-        return False
-
-
 def _last_eval(run: RunDir) -> str:
     """The last training evaluation's R_fair per scenario (the mean over its episodes)."""
     if not run.metrics_csv("eval").is_file():
@@ -106,7 +87,7 @@ def trial_status(study: StudyDir, trial: Trial, engine: EngineRecord) -> TrialSt
     elif study.is_archive():
         state = f"its curve so far, to {run.checkpoint_episodes():,} episodes (an archive keeps no checkpoint)"
     else:
-        alive = _holder_alive(run) if run.lock_info_file.exists() else False
+        alive = run.holder_alive()
         where = ("training now" if alive else "training on another host (not checked)" if alive is None else
                  "stopped (`study resume` continues it)")
         state = f"{where}; last checkpoint at {run.checkpoint_episodes():,} episodes"

@@ -574,6 +574,17 @@ class RunDir:
         with contextlib.suppress(FileNotFoundError):
             self.stop_request_file.unlink()
 
+    def empty_keeping_stop_request(self) -> None:
+        """Remove everything in the run directory but a stop request (one a study driver may be
+        writing now): for a run that starts over. A symlink in it is unlinked, never followed."""
+        for entry in self.path.iterdir():
+            if entry.name == self.stop_request_file.name:
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+
     def holder_alive(self) -> bool | None:
         """Whether a process holds the lock now, by its record: False if none is recorded or the
         recorded process is gone (a killed holder leaves its record), None if it ran on another host

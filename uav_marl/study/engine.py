@@ -79,25 +79,25 @@ def train_trial(params: dict[str, Any]) -> None:
     config = train_config_from_dict(params["config"])
 
     def hook(state: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
-        if not run.stop_requested():  # a stopped driver takes no more reports: Tune's would block for good
-            tune.report(_eval_metrics(state, rows))  # no Tune checkpoint: the run directory is the state
+        tune.report(_eval_metrics(state, rows))  # no Tune checkpoint: the run directory is the state
         return False
 
-    if run.stop_requested():  # its driver was stopped before this trial began
+    if run.stop_requested():  # its driver was stopped (`uav_marl.study.stopping`) before this trial began
         return
     if run.exists() and not (run.is_run() and (run.manifest().get("checkpoints") or run.finished())):
-        shutil.rmtree(run.path)  # died before its first checkpoint: a fresh start is the same run
+        run.empty_keeping_stop_request()  # died before its first checkpoint: a fresh start is the same run
     if run.is_run() and not run.finished():
         try:
             Trainer.resume(run.path).train(resume=True, stop=hook)
         except LegacyCheckpointError:
-            shutil.rmtree(run.path)  # pickled state is never loaded; from the same seed it is the same run
+            run.empty_keeping_stop_request()  # pickled state is never loaded; from the same seed it is the same run
     if not run.is_run():
         Trainer(config, run.path, command=f"uav-marl study (trial {params['arm']}/seed_{params['seed']})").train(
             stop=hook)
-    if not run.finished():  # stopped by its driver (`uav_marl.study.stopping`) after a checkpoint
+    if not run.finished() or run.stop_requested():  # stopped by its driver: the next one evaluates it
         return
     final_evaluation(run.path, episodes=params.get("final_episodes", FINAL_EPISODES))
+    run.clear_stop_request()  # one that came during the evaluation came too late to matter
     tune.report({"done": True, **run.manifest().get("progress", {})})
 
 
@@ -180,22 +180,25 @@ def _run(trials: list[Trial], pending: list[Trial], study: StudyDir, tuner: Any,
          connected: bool) -> Path:
     study_dir = study.path
     os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"  # Ctrl-C is GracefulStop's; Tune's restore hint does not apply
-    stop = GracefulStop(study, pending)
-    try:
-        with stop:
+    results = None
+    with GracefulStop(study, pending) as stop:
+        try:
             if show_progress:
                 with StudyProgress([study.trial_dir(t) for t in trials], [t.config.run.episodes for t in trials]):
                     results = tuner.fit()
             else:
                 results = tuner.fit()
-    except KeyboardInterrupt:  # a second signal, or the wait's end: trials still training lose their chunk
+        except KeyboardInterrupt:  # a second signal, or the end of the wait: Tune's loop is left
+            results = None
+        finally:
+            stop.closing()
+            if connected:  # a Ray this call started (or joined) is let go again
+                ray.shutdown()
+    if results is None:
         raise stop.interrupted(aborted=True) from None
-    finally:
-        if connected:  # a Ray this call started (or joined) is let go again
-            ray.shutdown()
-    if stop.requested:
-        raise stop.interrupted(aborted=False)
     failed = [r for r in results if r.error is not None]
+    if stop.requested:
+        raise stop.interrupted(aborted=False, failed=[str(r.error) for r in failed])
     if failed:
         raise RuntimeError(f"{len(failed)} of {len(pending)} trials failed; first error: {failed[0].error}")
     return study_dir
@@ -206,11 +209,11 @@ def _launch(spec: StudySpec, trials: list[Trial], study: StudyDir, engine: Engin
     """Train every trial of `trials` that has no final evaluation yet, in a new Tune experiment of
     this driver's own; each resumes its run directory, if it has one. engine.json records the
     experiment and how many trials it runs at once."""
+    clear_stop_requests(study, trials)  # left by the last driver, stopped
     pending = [t for t in trials if not study.final_eval(t).complete()]
     if not pending:
         logger.info(f"{study}: every trial has finished")
         return study.path
-    clear_stop_requests(study, pending)  # left by a driver killed while its trials stopped
     concurrency = max_concurrent or os.cpu_count() or 1
     connected = _init_ray(address, concurrency, study.path)
     name = experiment_name(spec.name)

@@ -13,6 +13,7 @@ import types
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -22,10 +23,12 @@ from conftest import crash_after_first_checkpoint
 from uav_marl import ConfigError
 from uav_marl.cli import main
 from uav_marl.config.fields import Section, bounded
+from uav_marl.train.acting_policy import write_acting_policy
 from uav_marl.train.algorithms import ALGORITHMS, Algorithm
 from uav_marl.train.config import make_train_config, train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.policy import load_policy
 from uav_marl.train.rundir import RunDir
+from uav_marl.train.runner import load_run_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -156,6 +159,11 @@ def test_the_sac_recipe_trains_resumes_and_checks_its_warmup(sac, tmp_path, caps
     assert (run.checkpoint(run.manifest()["checkpoints"][-1]["name"]).replay_buffer_file).is_file()
     assert main(["train", "--resume", str(run.path), "--run.episodes", "12"]) == 0
     assert list(metrics(run.path, "train")["episode"]) == list(range(1, 13))
+    # The parameters it names as acting (what an archive keeps) act as the whole model.
+    model, config = load_run_model(run.path)
+    policy = config.algorithm.load_model(run.final_policy, config, write_acting_policy(model, config, ""))
+    obs = np.random.default_rng(0).uniform(-1, 1, (32, *model.observation_space.shape)).astype(np.float32)
+    assert np.array_equal(policy.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
     assert main([*smoke, "--sac.warmup-steps", "10000", "--run-dir", str(tmp_path / "never")]) == 2
     assert "sac.warmup_steps: got 10000; allowed: fewer than the run's 128 environment steps" in capsys.readouterr().err
 

@@ -4,22 +4,27 @@ curves so far of those still training."""
 from __future__ import annotations
 
 import json
+import pickle
+import shutil
+import zipfile
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
 from conftest import crash_after_first_checkpoint
 from uav_marl.cli import main
-from uav_marl.config import ConfigError
+from uav_marl.config import ConfigError, sha256
 from uav_marl.study.archive import archive_study, archived_paths, curve_paths
 from uav_marl.study.engine import finished_trials_by_config, resume_study, reuse_trials, run_study
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
 from uav_marl.study.spec import spec_from_dict
-from uav_marl.study.studydir import EngineRecord, StudyDir
+from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import training_digest
-from uav_marl.train.rundir import RunDir
+from uav_marl.train.policy import load_policy
+from uav_marl.train.rundir import CheckpointError, RunDir
 from uav_marl.train.runner import Trainer
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -53,17 +58,25 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     assert main(["study", "archive", str(study.path), str(tmp_path / "archive")]) == 0
     archive = StudyDir(tmp_path / "archive")
 
-    # The finished, evaluated trial with exactly the files its results need, byte for byte; of the
-    # one still training, its curve so far.
+    # The finished, evaluated trial with exactly the files its results need, byte for byte, and its final
+    # model as the policy it acts with (the manifest names it, keyed by the trained model); of the one still
+    # training, its curve so far.
     kept, curve = archive.run(first), archive.run(second)
     assert archive.run_dirs() == [kept.path, curve.path]
-    assert sorted(p.name for p in kept.path.iterdir()) == sorted(p.name for p in archived_paths(done))
+    assert sorted(p.name for p in kept.path.iterdir()) == sorted(
+        [p.name for p in archived_paths(done)] + ["final_policy.zip"])
     training = study.run(second)
     assert sorted(p.name for p in curve.path.iterdir()) == sorted(p.name for p in curve_paths(training))
-    for run, copy, paths in ((done, kept, (done.final_model, done.final_eval_dir / "info.json")),
-                             (training, curve, ())):
-        for path in (run.manifest_file, run.train_csv, run.eval_csv, *paths):
+    for run, copy, paths in ((done, kept, (done.final_eval_dir / "info.json",)),
+                             (training, curve, (training.manifest_file,))):
+        for path in (run.train_csv, run.eval_csv, *paths):
             assert (copy.path / path.relative_to(run.path)).read_bytes() == path.read_bytes()
+    kept_manifest, trained = kept.manifest(), done.manifest()
+    assert kept_manifest["final_model"] == {"file": "final_policy.zip", "sha256": sha256(kept.final_policy),
+                                            "trained_sha256": trained["final_model"]["sha256"]}
+    assert {k: v for k, v in kept_manifest.items() if k != "final_model"} == {
+        k: v for k, v in trained.items() if k != "final_model"}
+    assert kept.trained_model_sha256() == done.trained_model_sha256()
     assert yaml.safe_load(archive.spec_file.read_text()) == yaml.safe_load(study.spec_file.read_text())
     assert archive.read_engine() == study.read_engine()
     listing = (archive.path / "ARCHIVE.md").read_text()
@@ -96,8 +109,8 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     assert finished_trials_by_config(archive.path) == {training_digest(first.config): kept.path}
     other, trials = started_study(tmp_path / "other")
     assert reuse_trials(trials, other, finished_trials_by_config(archive.path)) == {first.key: str(kept.path)}
-    copied_model = other.run(first).final_model
-    copied_model.unlink()  # a hard link to the archive's
+    copied_model = other.run(first).final_policy
+    copied_model.unlink()
     copied_model.write_bytes(b"not a model")  # would fail if it were loaded
     report = write_study_report(other.path, episodes=2, progress=False)
     assert "ppo/seed_1" in report.read_text() and len(json.loads((other.report_dir / "report.json").read_text()))
@@ -105,11 +118,11 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     # Archiving again adds what finished since, in place of its curve, and leaves what is there.
     Trainer.resume(study.trial_dir(second)).train(resume=True)
     final_evaluation(study.trial_dir(second), episodes=2)
-    before = kept.final_model.stat().st_mtime_ns
+    before = kept.final_policy.stat().st_mtime_ns
     archive_study(study.path, archive.path)
-    assert len(archive.run_dirs()) == 2 and kept.final_model.stat().st_mtime_ns == before
+    assert len(archive.run_dirs()) == 2 and kept.final_policy.stat().st_mtime_ns == before
     assert "| ppo/seed_1 | archived |" in (archive.path / "ARCHIVE.md").read_text()
-    assert curve.final_model.read_bytes() == training.final_model.read_bytes()
+    assert curve.trained_model_sha256() == sha256(training.final_model) and not curve.final_model.exists()
     assert not list(archive.trials_dir.glob("*/.*"))  # nothing left beside the trials
     text = write_study_report(archive.path, episodes=2, progress=False).read_text()
     assert "still training" not in text and not (archive.report_dir / "curves_in_progress.csv").exists()
@@ -146,7 +159,68 @@ def test_archive_mistakes_are_one_line_errors(tmp_path):
     # An archived trial whose final model differs from the study's: not the same training.
     manifest = RunDir(archive / "trials" / "ppo" / "seed_0").manifest_file
     data = json.loads(manifest.read_text())
-    data["final_model"]["sha256"] = "0" * 64
+    data["final_model"]["trained_sha256"] = "0" * 64
     manifest.write_text(json.dumps(data))
     with pytest.raises(ConfigError, match="final model differs"):
         archive_study(study.path, archive)
+
+
+TD3_SPEC = {**SPEC, "name": "tiny_td3_archive", "seeds": [0], "arms": {"td3": {"run": {"algo": "td3"}}}}
+
+
+def test_an_archived_trial_acts_as_the_trained_model_from_a_fraction_of_its_bytes(tmp_path):
+    study, spec = StudyDir(tmp_path / "study"), spec_from_dict(TD3_SPEC)
+    study.path.mkdir()
+    study.write_spec(spec)
+    (trial,) = spec.trials()
+    study.write_engine(EngineRecord(trial_configs=StudyDir.trial_configs([trial])))
+    done = finish(study, trial)
+    archive = StudyDir(archive_study(study.path, tmp_path / "archive"))
+    kept = archive.run(trial)
+    # TD3's actor alone: no critics, target networks or optimizer states.
+    assert not kept.final_model.exists() and kept.final_policy.stat().st_size < done.final_model.stat().st_size / 4
+    trained, policy = load_policy(done.path), load_policy(kept.path)
+    assert policy.source["model_sha256"] == sha256(kept.final_policy)
+    for name in ("num_timesteps", "_n_updates"):
+        assert getattr(policy.model, name) == getattr(trained.model, name)
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, *trained.model.observation_space.shape)).astype(np.float32)
+    assert np.array_equal(policy.model.predict(obs, deterministic=True)[0],
+                          trained.model.predict(obs, deterministic=True)[0])
+    # The cached final evaluation stays valid (keyed by the trained model); another one from the acting
+    # policy is the trained model's, number for number, budget included.
+    cached = FinalEvalDir.of(kept).info()
+    assert final_evaluation(kept.path, episodes=2) == cached
+    again, reference = final_evaluation(kept.path, episodes=3), final_evaluation(done.path, episodes=3)
+    drop = ("evaluation_seconds",)
+    assert {k: v for k, v in again.items() if k not in drop} == {k: v for k, v in reference.items() if k not in drop}
+    for name in ("episodes.csv", "sweep.csv"):
+        assert (kept.final_eval_dir / name).read_bytes() == (done.final_eval_dir / name).read_bytes()
+
+    # An archive written when whole models were kept gets acting policies when archived into again.
+    old = StudyDir(tmp_path / "old")
+    shutil.copytree(archive.path, old.path)
+    whole = old.run(trial)
+    whole.final_policy.unlink()
+    shutil.copy2(done.final_model, whole.final_model)
+    shutil.copy2(done.manifest_file, whole.manifest_file)
+    archive_study(study.path, old.path)
+    assert sorted(p.name for p in whole.path.iterdir()) == sorted(p.name for p in kept.path.iterdir())
+    assert whole.final_policy.read_bytes() == kept.final_policy.read_bytes()  # the same parameters, the same bytes
+
+    # A damaged or foreign acting policy is a one-line error, and nothing in it is unpickled.
+    kept.final_policy.write_bytes(kept.final_policy.read_bytes()[:-10])
+    with pytest.raises(CheckpointError, match="corrupted"):
+        load_policy(kept.path)
+    config = kept.config()
+    info = {"format": 1, "algo": "ppo", "env_steps": 1, "gradient_updates": 1, "sb3_n_updates": 1,
+            "trained_sha256": ""}
+    foreign = tmp_path / "foreign.zip"
+    for entries, message in (({"acting_policy.json": json.dumps(info)}, "of a 'ppo' model"),
+                             ({"acting_policy.json": json.dumps({**info, "format": 9})}, "another format"),
+                             ({"acting_policy.json": json.dumps({**info, "algo": "td3"}),
+                               "policy.pth": pickle.dumps({"actor.mu.0.weight": object()})}, "not plain tensors")):
+        with zipfile.ZipFile(foreign, "w") as handle:
+            for name, payload in entries.items():
+                handle.writestr(name, payload)
+        with pytest.raises(CheckpointError, match=message):
+            config.algorithm.load_model(foreign, config, foreign.read_bytes())

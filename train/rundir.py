@@ -12,6 +12,8 @@
     tb/                    TensorBoard logs (our metrics and SB3's losses)
     checkpoints/ckpt_*/    one folder per checkpoint (see `CheckpointDir`)
     final_model.zip        the trained model
+    final_policy.zip       in an archive, in its place: the parameters it acts with (the manifest's
+                           final_model names it, with the trained model's checksum as trained_sha256)
     final_eval/            a study trial's cached final evaluation
 
 Everything else (CLI, demo, report, bench, runner, studies) reaches these files through
@@ -270,6 +272,17 @@ class RunDir:
         return self.path / "final_model.zip"
 
     @property
+    def final_policy(self) -> Path:
+        """An archive's acting policy of the final model (`uav_marl.train.acting_policy`), in its place."""
+        return self.path / "final_policy.zip"
+
+    def trained_model_sha256(self, manifest: dict[str, Any] | None = None) -> str:
+        """The checksum of the final model the run trained: the one its final evaluation and its
+        archive copies are keyed by (an archive's acting policy records it as ``trained_sha256``)."""
+        final = (self.manifest() if manifest is None else manifest)["final_model"]
+        return final.get("trained_sha256", final["sha256"])
+
+    @property
     def final_model_partial(self) -> Path:
         """Where the final model is written before it is renamed into place."""
         return self.path / ".final_model.tmp.zip"
@@ -371,7 +384,8 @@ class RunDir:
         final = data.get("final_model")
         if final is not None and (not isinstance(final, dict) or not isinstance(final.get("file"), str)
                                   or not FILE_NAME.fullmatch(final["file"])
-                                  or not isinstance(final.get("sha256"), str)):
+                                  or not isinstance(final.get("sha256"), str)
+                                  or not isinstance(final.get("trained_sha256", ""), str)):
             raise CheckpointError(f"{self.manifest_file}: final_model {final!r} is not a plain file of the run "
                                   f"with its checksum; {edited}")
 

@@ -74,6 +74,9 @@ class Algorithm:
         presets: section overrides per training preset (``{"smoke": {"hidden_units": 32}}``).
         framework: the library that trains it: 'sb3' (the runner's `SB3Learner` on `build`'s model)
             or another whose algorithms override `learner` and `load_model` ('benchmarl').
+        acting_parameters: prefixes of the keys of its SB3 policy's state dict that its
+            deterministic action reads: what an archive keeps of a finished model
+            (`uav_marl.train.acting_policy`); empty: its saved model is kept whole.
     """
 
     section: ClassVar[type[Section]]
@@ -81,6 +84,7 @@ class Algorithm:
     off_policy: ClassVar[bool] = False
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
     framework: ClassVar[str] = "sb3"
+    acting_parameters: ClassVar[tuple[str, ...]] = ()
 
     @property
     def key(self) -> str:
@@ -119,7 +123,11 @@ class Algorithm:
     def load_model(self, path: Path, config: TrainConfig, data: bytes) -> Any:
         """A run's saved model (`data`, the bytes of `path`, checked already) for prediction: what
         `TrainedPolicy` acts with (``predict``), `gradient_updates` counts and whose
-        ``num_timesteps`` are its environment steps. By default SB3's, loaded without unpickling."""
+        ``num_timesteps`` are its environment steps. By default SB3's, loaded without unpickling, or
+        the acting policy an archive keeps of it (`uav_marl.train.acting_policy`)."""
+        acting = importlib.import_module("uav_marl.train.acting_policy")
+        if acting.is_acting_policy(path, data):
+            return acting.load_acting_policy(path, config, data)
         return importlib.import_module("uav_marl.train.checkpoint").load_model(path, config, data=data)
 
     def cycle(self, config: TrainConfig, n_envs: int) -> int:

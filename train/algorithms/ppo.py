@@ -66,6 +66,10 @@ class PPO(Algorithm):
 
     section = PPOConfig
     model = "uav_marl.train.algorithms.ppo_model:PaperPPO"
+    # The policy half of the actor-critic (log_std too, so that a sampled action is the trained one's);
+    # not the value network
+    acting_parameters = ("features_extractor.", "pi_features_extractor.", "mlp_extractor.policy_net.",
+                         "action_net.", "log_std")
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {
         "quick": {"n_steps": 256, "batch_size": 512},
         "smoke": {"hidden_layers": 2, "hidden_units": 32, "n_steps": 16, "batch_size": 32, "n_epochs": 2},

@@ -116,6 +116,7 @@ class TD3(OffPolicy):
 
     section = TD3Config
     model = "uav_marl.train.algorithms.td3_model:PaperTD3"
+    acting_parameters = ("actor.",)  # not actor_target.: only the actor acts
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {
         # The warm-up fills the buffer with aoa_follow's noisy actions instead of uniform ones: better
         # final R_fair over 5 seeds (results/td3_quick_candidates_2, README Results).

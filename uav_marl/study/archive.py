@@ -2,8 +2,8 @@
 
 A study's directory lives on one machine; when that machine is lost between sessions, so are its
 trials, finished ones included. An archive is a study directory that holds only what the finished
-trials' results need, small enough to commit (a few MB per trial, nearly all of it the final model),
-and the curves so far of those still training:
+trials' results need, small enough to commit (under 1 MB per trial at 3 x 256), and the curves so
+far of those still training:
 
 ::
 
@@ -13,20 +13,29 @@ and the curves so far of those still training:
     ARCHIVE.md                   what is in the archive and what is not, trial by trial
     trials/<arm>/seed_<k>/       each finished, evaluated trial's run directory without its
         config.yaml                checkpoints, TensorBoard logs and lock files
-        manifest.json
+        manifest.json              (its final_model entry names final_policy.zip, with the trained
+                                   model's checksum as trained_sha256)
         metrics/                   (a trial still training: these three alone)
-        final_model.zip
+        final_policy.zip           the parameters the final model acts with
+                                   (`uav_marl.train.acting_policy`; a BenchMARL model, a policy
+                                   already, is kept whole as final_model.zip)
         final_eval/
 
+The acting policy is what evaluation, animation and analysis load (`load_policy` on the trial),
+and it acts exactly as the trained model; the critics, target networks and optimizer states that
+only training needs (nine tenths of a TD3 model's bytes) are left out. An archive written before
+this kept whole models; archiving into it again replaces them by their acting policies.
+
 Another study takes these trials with ``--reuse ARCHIVE`` on any machine (they train the same, so
-they are copied, not trained again), and its report reads them from their final evaluation's cache;
-`uav-marl study report ARCHIVE` reports them too (the trials not archived as not finished).
-A trial still training keeps only its curve so far (config.yaml, manifest.json, metrics/): without
-its checkpoints it cannot be resumed from the archive, only trained again elsewhere, but the
-report shows how far it had come. Archiving again replaces such a curve with the trial's longer
-one, or with the finished trial, and never with a shorter one (a study lost with its machine and
-started again). An archived trial cannot be trained further (`uav-marl train` on it says that no
-checkpoint is left). ARCHIVE.md says what is there, trial by trial.
+they are copied, not trained again), and its report reads them from their final evaluation's cache
+(keyed by the trained model's checksum); `uav-marl study report ARCHIVE` reports them too (the
+trials not archived as not finished). A trial still training keeps only its curve so far
+(config.yaml, manifest.json, metrics/): without its checkpoints it cannot be resumed from the
+archive, only trained again elsewhere, but the report shows how far it had come. Archiving again
+replaces such a curve with the trial's longer one, or with the finished trial, and never with a
+shorter one (a study lost with its machine and started again). An archived trial cannot be
+trained further (`uav-marl train` on it says that no checkpoint is left). ARCHIVE.md says what is
+there, trial by trial.
 """
 
 from __future__ import annotations
@@ -35,9 +44,10 @@ import os
 import shutil
 from pathlib import Path
 
-from uav_marl.config import ConfigError, atomic_write_text
+from uav_marl.config import ConfigError, atomic_write_text, sha256
 from uav_marl.study.spec import Trial
 from uav_marl.study.studydir import StudyDir, trial_done
+from uav_marl.train import acting_policy
 from uav_marl.train.rundir import RunDir
 
 FINISHED = "finished"
@@ -52,8 +62,9 @@ def curve_paths(run: RunDir) -> list[Path]:
 
 
 def archived_paths(run: RunDir) -> list[Path]:
-    """The files and folders of a finished trial that an archive keeps."""
-    return [*curve_paths(run), run.final_model, run.final_eval_dir]
+    """The files and folders of a finished trial that an archive keeps, besides its final model
+    (`_copy_finished`)."""
+    return [*curve_paths(run), run.final_eval_dir]
 
 
 def trial_state(run: RunDir) -> str:
@@ -107,10 +118,12 @@ def _archive_trial(run: RunDir, archive: StudyDir, trial: Trial) -> str:
     kept = archive.run(trial)
     if trial_done(kept):
         _check_same_model(run, kept)
+        if _acting_policy_of(kept) is not None:  # archived whole before acting policies were kept
+            _copy_finished(kept, archive, trial)
         return ARCHIVED
     state = trial_state(run)
     if state == FINISHED:
-        _copy_trial(run, archive, trial, archived_paths(run))
+        _copy_finished(run, archive, trial)
         return ARCHIVED
     if kept.is_run() and (not run.is_run() or run.checkpoint_episodes() < kept.checkpoint_episodes()):
         return (f"curve so far kept from an earlier archive ({kept.checkpoint_episodes()} episodes; the study's trial: "
@@ -125,25 +138,61 @@ def _archive_trial(run: RunDir, archive: StudyDir, trial: Trial) -> str:
 
 
 def _check_same_model(run: RunDir, kept: RunDir) -> None:
-    if run.finished() and run.manifest()["final_model"]["sha256"] != kept.manifest()["final_model"]["sha256"]:
+    if run.finished() and run.trained_model_sha256() != kept.trained_model_sha256():
         raise ConfigError(f"{kept.path}: its final model differs from {run.path}'s; the two studies did not train "
                           "this trial the same (another code revision?); archive into a new directory")
+
+
+def _acting_policy_of(run: RunDir) -> bytes | None:
+    """The acting-policy file of a finished run's final model (None: the model is one already, or
+    its algorithm has none and is kept whole); the model is verified against the manifest first."""
+    config = run.config()
+    if not config.algorithm.acting_parameters:
+        return None
+    model = run.read_model()
+    if acting_policy.is_acting_policy(model.path, model.data):
+        return None
+    loaded = config.algorithm.load_model(model.path, config, model.data)
+    return acting_policy.write_acting_policy(loaded, config, model.sha256)
+
+
+def _copy_finished(run: RunDir, archive: StudyDir, trial: Trial) -> None:
+    """Copy a finished, evaluated trial to its place in `archive` (whole or not at all): the
+    `archived_paths`, and its final model as its acting policy (or as it is, if it has none)."""
+    policy = _acting_policy_of(run)
+    manifest = run.manifest()
+    model_file = run.path / manifest["final_model"]["file"]
+
+    def copy(folder: Path) -> None:
+        _copy_paths(run, folder, archived_paths(run))
+        target = RunDir(folder)
+        if policy is None:
+            shutil.copy2(model_file, folder / model_file.name)
+        else:
+            target.final_policy.write_bytes(policy)
+            manifest["final_model"] = {"file": target.final_policy.name, "sha256": sha256(target.final_policy),
+                                       "trained_sha256": run.trained_model_sha256(manifest)}
+            target.write_manifest(manifest)
+
+    archive.place_copy(trial, copy)
+
+
+def _copy_paths(run: RunDir, folder: Path, paths: list[Path]) -> None:
+    """Copy `paths` of `run` into the new folder `folder`, where they lie in the run."""
+    folder.mkdir(parents=True)
+    for path in paths:
+        target = folder / path.relative_to(run.path)
+        if path.is_dir():
+            shutil.copytree(path, target)
+        else:
+            shutil.copy2(path, target)
 
 
 def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial, paths: list[Path]) -> None:
     """Copy `paths` of `run` to the trial's place in `archive` (whole or not at all; what was there
     before is replaced)."""
 
-    def copy(folder: Path) -> None:
-        folder.mkdir(parents=True)
-        for path in paths:
-            target = folder / path.relative_to(run.path)
-            if path.is_dir():
-                shutil.copytree(path, target)
-            else:
-                shutil.copy2(path, target)
-
-    archive.place_copy(trial, copy)
+    archive.place_copy(trial, lambda folder: _copy_paths(run, folder, paths))
 
 
 def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str:
@@ -151,7 +200,8 @@ def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str
     rows = "\n".join(f"| {key} | {state} |" for key, state in states.items())
     return (f"# Archive of the study '{source.spec().name}'\n\n"
             f"Written by `uav-marl study archive` from `{source.path}`: {kept} of {len(states)} trials, the finished "
-            "and evaluated ones, without their checkpoints and TensorBoard logs, and the curves so far of those "
+            "and evaluated ones, without their checkpoints and TensorBoard logs and with their final models cut to "
+            "the parameters they act with (final_policy.zip), and the curves so far of those "
             f"still training. Another study takes the finished ones with `--reuse {archive.path}`; the others are "
             "trained there from the start (without checkpoints a trial in training here could not resume).\n\n"
             f"| trial | state when archived |\n|---|---|\n{rows}\n")

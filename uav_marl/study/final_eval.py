@@ -2,7 +2,8 @@
 
 ``final_eval/`` (`FinalEvalDir`) holds ``episodes.csv`` (K episodes per evaluation scenario on the
 fixed evaluation seed, with every metric of `run_episodes`, on-station R_fair included),
-``sweep.csv`` (the wind-speed sweep) and ``info.json`` (K, the model's checksum, and the budget
+``sweep.csv`` (the wind-speed sweep) and ``info.json`` (K, the trained model's checksum, which an
+archive's acting policy of it keeps (`RunDir.trained_model_sha256`), and the budget
 the run spent: episodes, environment steps, gradient updates, wall-clock). A cache whose K or
 model checksum differ, or whose episodes lack the on-station metrics (written before they
 existed), is recomputed; the evaluation is deterministic, so the other numbers come out the same.
@@ -46,7 +47,7 @@ def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
         raise RuntimeError(f"{run}: the run has not finished; resume it before its final evaluation")
     folder = FinalEvalDir.of(run)
     wanted = {"episodes": episodes, "seed": EVAL_SEED, "sweep_speeds": list(sweep_speeds),
-              "sweep_episodes": sweep_episodes, "model_sha256": manifest["final_model"]["sha256"]}
+              "sweep_episodes": sweep_episodes, "model_sha256": run.trained_model_sha256(manifest)}
     if folder.complete():
         info = folder.info()
         if all(info.get(k) == v for k, v in wanted.items()) and _has_on_station(folder.episodes_file):

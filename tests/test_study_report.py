@@ -156,7 +156,11 @@ def test_concurrency_is_each_drivers(tmp_path):
     data = study_data(tmp_path, on_station={"td3": 22.0, "ppo": 16.0}, average={"td3": 18.0, "ppo": 14.0})
     assert concurrency_text(data) == "3 trials at a time"
     data.engine = DRIVERS.with_driver("paperish-2", 1, 1, "Test CPU, 8 cores")
-    assert concurrency_text(data) == "3, then 1 trials at a time (its drivers in turn)"
+    assert concurrency_text(data) == "3, then 1 trials at a time (its 2 drivers in turn)"
+    data.engine = data.engine.with_driver("paperish-3", 1, 1, "Test CPU, 8 cores")
+    assert concurrency_text(data) == "3, then 1 trials at a time (its 3 drivers in turn)"
+    data.engine = data.engine.with_driver("paperish-4", 3, 1, "Test CPU, 8 cores")
+    assert concurrency_text(data) == "3, then 1, then 3 trials at a time (its 4 drivers in turn)"
     data.engine = EngineRecord(experiments=("old",)).with_driver("new", 2, 1, "Test CPU, 8 cores")
     assert concurrency_text(data) == "2 trials at a time (1 earlier driver not recorded)"
     data.engine = EngineRecord(experiments=("old",))

@@ -7,6 +7,7 @@ constants of the code that computed them.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import platform
@@ -162,11 +163,12 @@ def concurrency_text(data: StudyData) -> str:
     unrecorded = len(data.engine.experiments) - len(values)
     if not values:
         return "trials at once not recorded"
-    notes = [] if len(set(values)) == 1 else ["its drivers in turn"]
+    changes = [value for value, _ in itertools.groupby(values)]  # successive drivers alike: said once
+    notes = [] if len(changes) == 1 else [f"its {len(values)} drivers in turn"]
     if unrecorded:
         notes.append(f"{unrecorded} earlier {'driver' if unrecorded == 1 else 'drivers'} not recorded")
-    text = (f"{_plural(values[0], 'trial')} at a time" if len(set(values)) == 1 else
-            f"{', then '.join(map(str, values))} trials at a time")
+    text = (f"{_plural(changes[0], 'trial')} at a time" if len(changes) == 1 else
+            f"{', then '.join(map(str, changes))} trials at a time")
     return text + (f" ({'; '.join(notes)})" if notes else "")
 
 

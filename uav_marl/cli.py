@@ -599,7 +599,8 @@ class StudyReportCommand:
 
 @dataclass
 class StudyArchiveCommand:
-    """Copy a study's finished trials, without checkpoints, into a small directory to commit and --reuse."""
+    """Copy a study's finished trials, without checkpoints and with their final models cut to the parameters they act
+    with, into a small directory to commit and --reuse."""
 
     dir: tyro.conf.Positional[Path]
     """The study directory (it may be running)."""

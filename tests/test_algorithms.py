@@ -23,7 +23,7 @@ from conftest import crash_after_first_checkpoint
 from uav_marl import ConfigError
 from uav_marl.cli import main
 from uav_marl.config.fields import Section, bounded
-from uav_marl.train.acting_policy import write_acting_policy
+from uav_marl.train.acting_policy import acting_state, write_acting_policy
 from uav_marl.train.algorithms import ALGORITHMS, Algorithm
 from uav_marl.train.config import make_train_config, train_config_from_dict, train_config_to_dict, training_digest
 from uav_marl.train.policy import load_policy
@@ -161,6 +161,7 @@ def test_the_sac_recipe_trains_resumes_and_checks_its_warmup(sac, tmp_path, caps
     assert list(metrics(run.path, "train")["episode"]) == list(range(1, 13))
     # The parameters it names as acting (what an archive keeps) act as the whole model.
     model, config = load_run_model(run.path)
+    assert {key.split(".")[0] for key in acting_state(model, config)} == {"actor"}  # no critic
     policy = config.algorithm.load_model(run.final_policy, config, write_acting_policy(model, config, ""))
     obs = np.random.default_rng(0).uniform(-1, 1, (32, *model.observation_space.shape)).astype(np.float32)
     assert np.array_equal(policy.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])

@@ -7,6 +7,7 @@ import json
 import pickle
 import shutil
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -16,6 +17,8 @@ import yaml
 from conftest import crash_after_first_checkpoint
 from uav_marl.cli import main
 from uav_marl.config import ConfigError, sha256
+from uav_marl.evaluation_dir import EvaluationDir
+from uav_marl.report import evaluated_run
 from uav_marl.study.archive import archive_study, archived_paths, curve_paths
 from uav_marl.study.engine import finished_trials_by_config, resume_study, reuse_trials, run_study
 from uav_marl.study.final_eval import final_evaluation
@@ -77,6 +80,9 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     assert {k: v for k, v in kept_manifest.items() if k != "final_model"} == {
         k: v for k, v in trained.items() if k != "final_model"}
     assert kept.trained_model_sha256() == done.trained_model_sha256()
+    trained, policy = load_policy(done.path).model, load_policy(kept.path).model  # PPO's policy half acts alone
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, *trained.observation_space.shape)).astype(np.float32)
+    assert np.array_equal(policy.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
     assert yaml.safe_load(archive.spec_file.read_text()) == yaml.safe_load(study.spec_file.read_text())
     assert archive.read_engine() == study.read_engine()
     listing = (archive.path / "ARCHIVE.md").read_text()
@@ -181,6 +187,11 @@ def test_an_archived_trial_acts_as_the_trained_model_from_a_fraction_of_its_byte
     assert not kept.final_model.exists() and kept.final_policy.stat().st_size < done.final_model.stat().st_size / 4
     trained, policy = load_policy(done.path), load_policy(kept.path)
     assert policy.source["model_sha256"] == sha256(kept.final_policy)
+    assert policy.source["trained_sha256"] == trained.source["trained_sha256"] == sha256(done.final_model)
+    # An evaluation of the study's trial is one of its archive's, and the other way round (the same model).
+    evaluation = EvaluationDir(tmp_path / "evaluation")
+    assert evaluated_run(kept, {"runs": {"td3": trained.source}}, evaluation)[0] == "td3"
+    assert evaluated_run(done, {"runs": {"archived": policy.source}}, evaluation)[0] == "archived"
     for name in ("num_timesteps", "_n_updates"):
         assert getattr(policy.model, name) == getattr(trained.model, name)
     obs = np.random.default_rng(0).uniform(-1, 1, (64, *trained.model.observation_space.shape)).astype(np.float32)
@@ -205,6 +216,7 @@ def test_an_archived_trial_acts_as_the_trained_model_from_a_fraction_of_its_byte
     shutil.copy2(done.manifest_file, whole.manifest_file)
     archive_study(study.path, old.path)
     assert sorted(p.name for p in whole.path.iterdir()) == sorted(p.name for p in kept.path.iterdir())
+    assert whole.manifest() == kept.manifest()
     assert whole.final_policy.read_bytes() == kept.final_policy.read_bytes()  # the same parameters, the same bytes
 
     # A damaged or foreign acting policy is a one-line error, and nothing in it is unpickled.
@@ -214,13 +226,27 @@ def test_an_archived_trial_acts_as_the_trained_model_from_a_fraction_of_its_byte
     config = kept.config()
     info = {"format": 1, "algo": "ppo", "env_steps": 1, "gradient_updates": 1, "sb3_n_updates": 1,
             "trained_sha256": ""}
-    foreign = tmp_path / "foreign.zip"
+    foreign, marker = tmp_path / "foreign.zip", tmp_path / "unpickled"
+    ours = json.dumps({**info, "algo": "td3"})
     for entries, message in (({"acting_policy.json": json.dumps(info)}, "of a 'ppo' model"),
                              ({"acting_policy.json": json.dumps({**info, "format": 9})}, "another format"),
-                             ({"acting_policy.json": json.dumps({**info, "algo": "td3"}),
-                               "policy.pth": pickle.dumps({"actor.mu.0.weight": object()})}, "not plain tensors")):
+                             ({"acting_policy.json": json.dumps({**info, "env_steps": "1"})}, "env_steps missing"),
+                             ({"acting_policy.json": ours}, "not an acting-policy file"),
+                             ({"acting_policy.json": ours, "policy.pth": pickle.dumps(TouchOnUnpickle(marker))},
+                              "not plain tensors")):
         with zipfile.ZipFile(foreign, "w") as handle:
             for name, payload in entries.items():
                 handle.writestr(name, payload)
         with pytest.raises(CheckpointError, match=message):
             config.algorithm.load_model(foreign, config, foreign.read_bytes())
+    assert not marker.exists()
+
+
+class TouchOnUnpickle:
+    """Unpickling it creates a file: the proof that a loader unpickled it."""
+
+    def __init__(self, path) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        return (Path.touch, (self.path,))

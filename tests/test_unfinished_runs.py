@@ -51,9 +51,10 @@ def test_a_killed_run_is_evaluated_and_reported_as_unfinished(runs, tmp_path, ca
     assert rows == {"killed (latest checkpoint, episode 2 of 4)", "finished", "static"}
     assert "killed (latest checkpoint, episode 2 of 4)" in captured.out  # the table printed on the console
     recorded = EvaluationDir(out).info()["runs"]
-    assert recorded["killed"] | {"run": "", "model_sha256": ""} == {
-        "run": "", "model": "checkpoints/ckpt_000000002/model.zip", "model_sha256": "", "episodes": 2,
-        "planned_episodes": 4, "finished": False}
+    assert recorded["killed"]["trained_sha256"] == recorded["killed"]["model_sha256"]  # a checkpoint is itself
+    assert recorded["killed"] | {"run": "", "model_sha256": "", "trained_sha256": ""} == {
+        "run": "", "model": "checkpoints/ckpt_000000002/model.zip", "model_sha256": "", "trained_sha256": "",
+        "episodes": 2, "planned_episodes": 4, "finished": False}
     assert training_note(recorded["finished"]) is None and recorded["finished"]["episodes"] == 4
 
     report = tmp_path / "report"

@@ -38,6 +38,8 @@ from uav_marl.train.rundir import CheckpointError
 INFO_ENTRY = "acting_policy.json"
 WEIGHTS_ENTRY = "policy.pth"
 FORMAT = 1
+COUNTS = ("env_steps", "gradient_updates", "sb3_n_updates")
+"""The info's counts (non-negative integers)."""
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # entries without timestamps: the same policy gives the same bytes
 
 
@@ -80,10 +82,15 @@ def read_info(path: Path, data: bytes | None = None) -> dict[str, Any]:
             info = json.loads(archive.read(INFO_ENTRY).decode())
     except (zipfile.BadZipFile, KeyError, OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise CheckpointError(f"{path}: not an acting-policy file ({err})") from err
-    if not isinstance(info, dict) or info.get("format") != FORMAT:
+    if not isinstance(info, dict):
+        raise CheckpointError(f"{path}: not an acting-policy file")
+    if info.get("format") != FORMAT:
         raise CheckpointError(f"{path}: an acting-policy file of another format ({info.get('format')!r}, "
-                              f"this uav-marl reads {FORMAT})" if isinstance(info, dict) else
-                              f"{path}: not an acting-policy file")
+                              f"this uav-marl reads {FORMAT})")
+    bad = [key for key in COUNTS if not isinstance(info.get(key), int) or info[key] < 0]
+    if bad or not isinstance(info.get("algo"), str):
+        raise CheckpointError(f"{path}: not an acting-policy file this project wrote (its {', '.join(bad) or 'algo'} "
+                              "missing or not a count)")
     return info
 
 
@@ -95,9 +102,14 @@ def load_acting_policy(path: Path, config: TrainConfig, data: bytes | None = Non
         raise CheckpointError(f"{path}: the acting policy of a {info.get('algo')!r} model, not of this run's "
                               f"{config.run.algo!r}")
     try:
-        with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as archive, warnings.catch_warnings():
+        with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as archive:
+            weights = archive.read(WEIGHTS_ENTRY)
+    except (zipfile.BadZipFile, KeyError, OSError) as err:
+        raise CheckpointError(f"{path}: not an acting-policy file ({err})") from err
+    try:
+        with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
-            state = torch.load(io.BytesIO(archive.read(WEIGHTS_ENTRY)), map_location="cpu", weights_only=True)
+            state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
     except Exception as err:  # torch's weights-only unpickler raises several types on foreign bytes
         raise CheckpointError(f"{path}: its parameters are not plain tensors ({type(err).__name__}); "
                               "nothing in it is loaded") from None

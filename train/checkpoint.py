@@ -172,8 +172,10 @@ def _raised_in_torch_load(err: BaseException) -> bool:
 
 def load_run(run_dir: str | os.PathLike) -> tuple[Any, TrainConfig, dict[str, str]]:
     """The run's final model (or its latest valid checkpoint's), its config, and where the
-    model came from ({"run", "model", "model_sha256", "episodes": training episodes behind it,
-    "planned_episodes": the run's budget, "finished"}), verified and loaded without unpickling.
+    model came from ({"run", "model", "model_sha256": the file's checksum, "trained_sha256": the
+    trained model's (`ModelCopy.trained_sha256`; the same but for an archive's acting policy),
+    "episodes": training episodes behind it, "planned_episodes": the run's budget, "finished"}),
+    verified and loaded without unpickling.
 
     The model is read whole and checked before it is loaded (`RunDir.read_model`), so a run
     that is training gives a consistent checkpoint: one its trainer prunes or re-saves meanwhile
@@ -182,7 +184,7 @@ def load_run(run_dir: str | os.PathLike) -> tuple[Any, TrainConfig, dict[str, st
     config = run.config()
     model = run.read_model()
     source = {"run": str(run.path.resolve()), "model": str(model.path.relative_to(run.path)),
-              "model_sha256": model.sha256, "episodes": model.episodes,
+              "model_sha256": model.sha256, "trained_sha256": model.trained_sha256, "episodes": model.episodes,
               "planned_episodes": config.run.episodes, "finished": model.finished}
     return config.algorithm.load_model(model.path, config, model.data), config, source
 

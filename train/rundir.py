@@ -166,6 +166,13 @@ class ModelCopy:
     """Training episodes behind the model (the run's, or its checkpoint's)."""
     finished: bool
     """Whether it is the final model of a finished run (else the latest valid checkpoint's)."""
+    trained_sha256: str = ""
+    """The checksum of the model it is (`RunDir.trained_model_sha256`: an archive's acting policy
+    names the model it was cut from; any other file is that model itself)."""
+
+    def __post_init__(self) -> None:
+        if not self.trained_sha256:
+            object.__setattr__(self, "trained_sha256", self.sha256)
 
 
 @dataclass(frozen=True)
@@ -511,7 +518,7 @@ class RunDir:
                     episodes = self._model_episodes(manifest, path)
                     if episodes is None:
                         return ModelCopy(path, data, digest, int(manifest.get("progress", {}).get("episodes", 0)),
-                                         finished=True)
+                                         finished=True, trained_sha256=self.trained_model_sha256(manifest))
                     return ModelCopy(path, data, digest, episodes, finished=False)
                 problem = CheckpointError(f"{path}: corrupted (checksum differs from the manifest)")
             if self._manifest_bytes() == raw:

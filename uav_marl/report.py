@@ -328,13 +328,13 @@ def evaluated_run(run: RunDir, info: Mapping[str, Any], evaluation: EvaluationDi
     """The label under which `evaluation` evaluated `run`'s current model, and that model, or a
     one-line ConfigError: the report must not put curves of one run next to table rows of another."""
     model = run.read_model()
-    digest = model.sha256
+    digest = model.trained_sha256  # the same model, whether a study's trial or its archive's acting policy
     recorded = info.get("runs")
     if not isinstance(recorded, dict):
         raise ConfigError(f"{evaluation.path} does not record which runs it evaluated (an older uav-marl wrote it); "
                           "evaluate again")
     for label, source in recorded.items():
-        if isinstance(source, dict) and source.get("model_sha256") == digest:
+        if isinstance(source, dict) and source.get("trained_sha256", source.get("model_sha256")) == digest:
             return label, model
     raise ConfigError(f"{evaluation.path} did not evaluate the run {run.path} (its model {digest[:12]}... is not "
                       "among the evaluated ones); evaluate it, or leave it out of --runs")

@@ -40,6 +40,7 @@ there, trial by trial.
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 from pathlib import Path
@@ -49,6 +50,8 @@ from uav_marl.study.spec import Trial
 from uav_marl.study.studydir import StudyDir, trial_done
 from uav_marl.train import acting_policy
 from uav_marl.train.rundir import RunDir
+
+logger = logging.getLogger(__name__)
 
 FINISHED = "finished"
 """`trial_state` of a finished, evaluated trial: the state an archive takes whole."""
@@ -118,12 +121,11 @@ def _archive_trial(run: RunDir, archive: StudyDir, trial: Trial) -> str:
     kept = archive.run(trial)
     if trial_done(kept):
         _check_same_model(run, kept)
-        if _acting_policy_of(kept) is not None:  # archived whole before acting policies were kept
-            _copy_finished(kept, archive, trial)
+        _slim(kept, archive, trial)
         return ARCHIVED
     state = trial_state(run)
     if state == FINISHED:
-        _copy_finished(run, archive, trial)
+        _copy_finished(run, archive, trial, _acting_policy_of(run))
         return ARCHIVED
     if kept.is_run() and (not run.is_run() or run.checkpoint_episodes() < kept.checkpoint_episodes()):
         return (f"curve so far kept from an earlier archive ({kept.checkpoint_episodes()} episodes; the study's trial: "
@@ -143,23 +145,35 @@ def _check_same_model(run: RunDir, kept: RunDir) -> None:
                           "this trial the same (another code revision?); archive into a new directory")
 
 
+def _slim(kept: RunDir, archive: StudyDir, trial: Trial) -> None:
+    """Replace the whole final model of a trial archived before acting policies were kept by its
+    acting policy; one that cannot be read stays as it is, with a warning (the trial is archived)."""
+    try:
+        policy = _acting_policy_of(kept)
+    except ConfigError as err:  # a config of another version, a damaged model
+        logger.warning(f"{kept.path}: its final model is kept whole ({(str(err).splitlines() or [''])[0]})")
+        return
+    if policy is not None:
+        _copy_finished(kept, archive, trial, policy)
+
+
 def _acting_policy_of(run: RunDir) -> bytes | None:
-    """The acting-policy file of a finished run's final model (None: the model is one already, or
-    its algorithm has none and is kept whole); the model is verified against the manifest first."""
+    """The acting-policy file of a finished run's final model (None: the manifest names an acting
+    policy already, or the algorithm has none and the model is kept whole); the model is verified
+    against the manifest first."""
+    if run.manifest()["final_model"]["file"] == run.final_policy.name:
+        return None
     config = run.config()
     if not config.algorithm.acting_parameters:
         return None
     model = run.read_model()
-    if acting_policy.is_acting_policy(model.path, model.data):
-        return None
     loaded = config.algorithm.load_model(model.path, config, model.data)
-    return acting_policy.write_acting_policy(loaded, config, model.sha256)
+    return acting_policy.write_acting_policy(loaded, config, model.trained_sha256)
 
 
-def _copy_finished(run: RunDir, archive: StudyDir, trial: Trial) -> None:
+def _copy_finished(run: RunDir, archive: StudyDir, trial: Trial, policy: bytes | None) -> None:
     """Copy a finished, evaluated trial to its place in `archive` (whole or not at all): the
-    `archived_paths`, and its final model as its acting policy (or as it is, if it has none)."""
-    policy = _acting_policy_of(run)
+    `archived_paths`, and its final model as `policy` (`_acting_policy_of`; None: as it is)."""
     manifest = run.manifest()
     model_file = run.path / manifest["final_model"]["file"]
 
@@ -201,7 +215,8 @@ def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str
     return (f"# Archive of the study '{source.spec().name}'\n\n"
             f"Written by `uav-marl study archive` from `{source.path}`: {kept} of {len(states)} trials, the finished "
             "and evaluated ones, without their checkpoints and TensorBoard logs and with their final models cut to "
-            "the parameters they act with (final_policy.zip), and the curves so far of those "
+            "the parameters they act with (final_policy.zip; BenchMARL's, policies already, whole), and the curves "
+            "so far of those "
             f"still training. Another study takes the finished ones with `--reuse {archive.path}`; the others are "
             "trained there from the start (without checkpoints a trial in training here could not resume).\n\n"
             f"| trial | state when archived |\n|---|---|\n{rows}\n")

@@ -305,7 +305,8 @@ def finished_trials_by_config(source: Path) -> dict[str, Path]:
 
 def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
     """Hard-link a file of `origin` that is never written again once in place (a checkpoint's or
-    the final model: written beside, then renamed), else copy it; copy where no link can go."""
+    the final model: written beside, then renamed), else copy it (an archive's acting policy, under
+    1 MB, among them); copy where no link can go."""
     if Path(source) == origin.final_model or origin.checkpoints_dir in Path(source).parents:
         try:
             os.link(source, target)
@@ -318,7 +319,7 @@ def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
 def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]) -> dict[str, str]:
     """Copy the `finished` trials (`finished_trials_by_config`) into the `trials` that train the
     same; each copy lands whole or not at all (copied beside, then renamed). The
-    checkpoints and the final model, nearly all of a run's bytes, are hard links to the origin's.
+    checkpoints and the final model, nearly all of a study's run's bytes, are hard links to the origin's.
 
     Returns {"<arm>/seed_<k>": source run directory} of the copies.
     """

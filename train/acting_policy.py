@@ -12,9 +12,10 @@ writes those into a zip of two entries:
 - ``policy.pth``: the parameters (``torch.save`` of a state dict), read back with
   ``torch.load(weights_only=True)``: nothing in the file is unpickled.
 
-`load_acting_policy` builds the run's model from its config (as `checkpoint.load_model` builds its
-template) and loads these parameters into it; its other parameters stay freshly initialised and
-are never used by ``predict(deterministic=True)``, so it acts exactly as the trained model.
+`load_acting_policy` builds the run's model from its config (`checkpoint.template_model`, as
+`checkpoint.load_model` builds its template) and loads these parameters into it; its other
+parameters stay freshly initialised and are never used by ``predict(deterministic=True)``, so it
+acts exactly as the trained model.
 """
 
 from __future__ import annotations
@@ -29,10 +30,8 @@ from typing import Any
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from uav_marl.train.algorithms import build_model
-from uav_marl.train.checkpoint import global_random_state_kept
+from uav_marl.train.checkpoint import template_model
 from uav_marl.train.config import TrainConfig
-from uav_marl.train.envs import make_vec_env
 from uav_marl.train.rundir import CheckpointError
 
 INFO_ENTRY = "acting_policy.json"
@@ -75,11 +74,13 @@ def write_acting_policy(model: BaseAlgorithm, config: TrainConfig, trained_sha25
     return out.getvalue()
 
 
-def read_info(path: Path, data: bytes | None = None) -> dict[str, Any]:
-    """`acting_policy.json` of the file at `path` (`data`: its bytes)."""
+def _read(path: Path, data: bytes | None = None) -> tuple[dict[str, Any], bytes | None]:
+    """`acting_policy.json` (checked) and the weights' bytes (None: missing) of the file at `path`
+    (`data`: its bytes), read in one pass."""
     try:
         with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as archive:
             info = json.loads(archive.read(INFO_ENTRY).decode())
+            weights = archive.read(WEIGHTS_ENTRY) if WEIGHTS_ENTRY in archive.namelist() else None
     except (zipfile.BadZipFile, KeyError, OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise CheckpointError(f"{path}: not an acting-policy file ({err})") from err
     if not isinstance(info, dict):
@@ -91,21 +92,18 @@ def read_info(path: Path, data: bytes | None = None) -> dict[str, Any]:
     if bad or not isinstance(info.get("algo"), str):
         raise CheckpointError(f"{path}: not an acting-policy file this project wrote (its {', '.join(bad) or 'algo'} "
                               "missing or not a count)")
-    return info
+    return info, weights
 
 
 def load_acting_policy(path: Path, config: TrainConfig, data: bytes | None = None) -> BaseAlgorithm:
     """A model of `config` that acts as the one the file at `path` (`data`: its bytes) was cut from
     (for prediction only: its critics and optimizers are not the trained ones)."""
-    info = read_info(path, data)
-    if info.get("algo") != config.run.algo:
-        raise CheckpointError(f"{path}: the acting policy of a {info.get('algo')!r} model, not of this run's "
+    info, weights = _read(path, data)
+    if info["algo"] != config.run.algo:
+        raise CheckpointError(f"{path}: the acting policy of a {info['algo']!r} model, not of this run's "
                               f"{config.run.algo!r}")
-    try:
-        with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as archive:
-            weights = archive.read(WEIGHTS_ENTRY)
-    except (zipfile.BadZipFile, KeyError, OSError) as err:
-        raise CheckpointError(f"{path}: not an acting-policy file ({err})") from err
+    if weights is None:
+        raise CheckpointError(f"{path}: not an acting-policy file (no {WEIGHTS_ENTRY})")
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
@@ -113,9 +111,7 @@ def load_acting_policy(path: Path, config: TrainConfig, data: bytes | None = Non
     except Exception as err:  # torch's weights-only unpickler raises several types on foreign bytes
         raise CheckpointError(f"{path}: its parameters are not plain tensors ({type(err).__name__}); "
                               "nothing in it is loaded") from None
-    prediction = config.algorithm.prediction_config(config)
-    with global_random_state_kept():
-        model = build_model(prediction, make_vec_env(prediction))
+    model = template_model(config.algorithm.prediction_config(config))
     expected = acting_state(model, config)
     if not isinstance(state, dict) or set(state) != set(expected):
         raise CheckpointError(f"{path}: holds other parameters than a {config.run.algo} policy of this run acts "

@@ -98,6 +98,13 @@ def global_random_state_kept() -> Iterator[None]:
         random.setstate(states[2])
 
 
+def template_model(config: TrainConfig) -> BaseAlgorithm:
+    """A fresh model of `config` on a throwaway env (for prediction: `Algorithm.prediction_config`,
+    e.g. without a big buffer), built without touching the global generators."""
+    with global_random_state_kept():
+        return build_model(config, make_vec_env(config))
+
+
 def _pickled_entries(path: Path, data: bytes | None = None) -> set[str]:
     """Names of the entries of model.zip's data that SB3 would unpickle (`data`: its bytes, read
     already; else the file is read)."""
@@ -126,9 +133,7 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
     """
     pickled = _pickled_entries(path, data)
     algorithm = config.algorithm
-    template_config = config if venv is not None else algorithm.prediction_config(config)  # e.g. no big buffer
-    with global_random_state_kept():
-        template = build_model(template_config, make_vec_env(template_config))
+    template = template_model(config if venv is not None else algorithm.prediction_config(config))
     custom: dict[str, Any] = {}
     for key in pickled - set(SB3_STATE):
         if not hasattr(template, key):

@@ -88,8 +88,8 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     listing = (archive.path / "ARCHIVE.md").read_text()
     stopped_at = training.manifest()["progress"]["episodes"]
     assert "| ppo/seed_0 | archived |" in listing
-    assert (f"| ppo/seed_1 | curve so far: training, {stopped_at} episodes at its last checkpoint (not resumable "
-            "from here) |") in listing
+    assert (f"| ppo/seed_1 | curve so far: stopped (`study resume` continues it); last checkpoint at {stopped_at:,} "
+            "episodes (not resumable from here) |") in listing  # in `study status`'s words
     # The archive's report shows that curve apart from the finished trials, up to its checkpoint.
     text = write_study_report(archive.path, episodes=2, progress=False).read_text()
     assert "## Trials still training" in text and "| ppo/seed_1 |" in text

@@ -47,14 +47,13 @@ from pathlib import Path
 
 from uav_marl.config import ConfigError, atomic_write_text, sha256
 from uav_marl.study.spec import Trial
+from uav_marl.study.status import trial_state
 from uav_marl.study.studydir import StudyDir, trial_done
 from uav_marl.train import acting_policy
 from uav_marl.train.rundir import RunDir
 
 logger = logging.getLogger(__name__)
 
-FINISHED = "finished"
-"""`trial_state` of a finished, evaluated trial: the state an archive takes whole."""
 ARCHIVED = "archived"
 """ARCHIVE.md's line for a trial archived whole."""
 
@@ -68,17 +67,6 @@ def archived_paths(run: RunDir) -> list[Path]:
     """The files and folders of a finished trial that an archive keeps, besides its final model
     (`_copy_finished`)."""
     return [*curve_paths(run), run.final_eval_dir]
-
-
-def trial_state(run: RunDir) -> str:
-    """A trial's state in words, for ARCHIVE.md (`FINISHED`: `trial_done`)."""
-    if trial_done(run):
-        return FINISHED
-    if not run.is_run():
-        return "not started" if not run.exists() else "started, no checkpoint yet"
-    if not run.finished():
-        return f"training, {run.checkpoint_episodes()} episodes at its last checkpoint"
-    return "finished, final evaluation not done"
 
 
 def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
@@ -109,22 +97,23 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     archive.path.mkdir(parents=True, exist_ok=True)
     archive.write_spec(spec)
     archive.write_engine(source.read_engine())
+    engine = source.read_engine()
     states = {}
     for trial in source.trials(strict=False):
-        states[trial.key] = _archive_trial(source.run(trial), archive, trial)
+        states[trial.key] = _archive_trial(source, archive, trial, trial_state(source, trial, engine))
     atomic_write_text(archive.archive_file, _listing(source, archive, states))
     return archive.path
 
 
-def _archive_trial(run: RunDir, archive: StudyDir, trial: Trial) -> str:
-    """Archive one trial (see the module); returns its line in ARCHIVE.md."""
-    kept = archive.run(trial)
+def _archive_trial(source: StudyDir, archive: StudyDir, trial: Trial, state: str) -> str:
+    """Archive one trial of `source`, in `state` (`status.trial_state`; see the module); returns its line in
+    ARCHIVE.md."""
+    run, kept = source.run(trial), archive.run(trial)
     if trial_done(kept):
         _check_same_model(run, kept)
         _slim(kept, archive, trial)
         return ARCHIVED
-    state = trial_state(run)
-    if state == FINISHED:
+    if trial_done(run):
         _copy_finished(run, archive, trial, _acting_policy_of(run))
         return ARCHIVED
     if kept.is_run() and (not run.is_run() or run.checkpoint_episodes() < kept.checkpoint_episodes()):

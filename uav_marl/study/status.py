@@ -68,6 +68,23 @@ def _last_eval(run: RunDir) -> str:
     return " / ".join(f"{last[s]:.2f}" for s in sorted(last.index)) + f" at {int(points['episode'].max()):,}"
 
 
+def trial_state(study: StudyDir, trial: Trial, engine: EngineRecord) -> str:
+    """`trial`'s state in words, as `study status` and ARCHIVE.md say it (see the module)."""
+    run = study.run(trial)
+    if trial_done(run):
+        return "finished and evaluated" + (" (copied in with --reuse)" if trial.key in engine.reused else "")
+    if not run.path.is_dir() or (_train_rows(run) is None and not run.lock_info_file.exists()):
+        return "not started"
+    if run.is_run() and run.finished():
+        return "trained; final evaluation not done (the next `study resume` or `study report` runs it)"
+    if study.is_archive():
+        return f"its curve so far, to {run.checkpoint_episodes():,} episodes (an archive keeps no checkpoint)"
+    alive = run.holder_alive()
+    where = ("training now" if alive else "training on another host (not checked)" if alive is None else
+             "stopped (`study resume` continues it)")
+    return f"{where}; last checkpoint at {run.checkpoint_episodes():,} episodes"
+
+
 def trial_status(study: StudyDir, trial: Trial, engine: EngineRecord) -> TrialStatus:
     """Where `trial` of `study` stands (see the module)."""
     run = study.run(trial)
@@ -79,19 +96,8 @@ def trial_status(study: StudyDir, trial: Trial, engine: EngineRecord) -> TrialSt
         info = FinalEvalDir.of(run).info()
         if info.get("wall_seconds"):
             rate = info["train_episodes"] / info["wall_seconds"] * 3600
-        state = "finished and evaluated" + (" (copied in with --reuse)" if trial.key in engine.reused else "")
-    elif not run.path.is_dir() or (rows is None and not run.lock_info_file.exists()):
-        state = "not started"
-    elif run.is_run() and run.finished():
-        state = "trained; final evaluation not done (the next `study resume` or `study report` runs it)"
-    elif study.is_archive():
-        state = f"its curve so far, to {run.checkpoint_episodes():,} episodes (an archive keeps no checkpoint)"
-    else:
-        alive = run.holder_alive()
-        where = ("training now" if alive else "training on another host (not checked)" if alive is None else
-                 "stopped (`study resume` continues it)")
-        state = f"{where}; last checkpoint at {run.checkpoint_episodes():,} episodes"
-    return TrialStatus(trial, state, episodes, rate, _last_eval(run) if run.path.is_dir() else "n/a", done)
+    return TrialStatus(trial, trial_state(study, trial, engine), episodes, rate,
+                       _last_eval(run) if run.path.is_dir() else "n/a", done)
 
 
 def study_status(study_dir: str | os.PathLike) -> str:

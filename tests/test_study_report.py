@@ -6,6 +6,7 @@ machine the report is written on."""
 from __future__ import annotations
 
 import math
+import types
 import warnings
 
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 
 from uav_marl.config import EVAL_SCENARIOS
 from uav_marl.study import stats
-from uav_marl.study.claims import PAPER, on_station_targets, paper_claims, unreachable_note
+from uav_marl.study.claims import PAPER, on_station_targets, paper_claims, paper_cost_estimate, unreachable_note
 from uav_marl.study.collect import (
     ARRIVED,
     ON_STATION,
@@ -28,7 +29,7 @@ from uav_marl.study.collect import (
 from uav_marl.study.figures import final_scores_figure
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.markdown import concurrency_text, render
-from uav_marl.study.spec import spec_from_dict
+from uav_marl.study.spec import load_spec, spec_from_dict
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import make_train_config
 from uav_marl.train.rundir import RunDir
@@ -195,3 +196,22 @@ def test_the_final_scores_figure_of_a_single_arm_draws_without_warnings():
         warnings.simplefilter("error")
         figure = final_scores_figure(aggregates, references)
     assert len(figure.axes) == 3
+
+
+def test_the_paper_cost_prices_an_arm_as_the_paper_studys_trial_of_its_algorithm_and_mode():
+    # The long study's TD3 makes 0.25 updates per transition; the `paper` study's, one. An algorithm
+    # the `paper` study has no arm of takes the `paper` preset.
+    configs = {"td3_long": load_spec("long_centralized").arm_config("td3_centralized", 0),
+               "mappo": make_train_config("quick", run__algo="mappo", run__mode="shared")}
+    data = types.SimpleNamespace(arms=list(configs), arm_config=configs.__getitem__, budgets=pd.DataFrame(
+        {"arm": list(configs), "gradient_steps": [360_000.0, 0.0], "env_steps": [0.0, 3_600_000.0],
+         "wall_seconds": [3600.0, 3600.0]}))
+    cost = paper_cost_estimate(data).set_index("arm")
+    paper = make_train_config("paper")
+    transitions = paper.run.episodes * paper.env.episode.max_steps
+    assert configs["td3_long"].algorithm.cost_basis(configs["td3_long"]).planned == 0.25 * 10_000 * 256
+    assert cost.loc["td3_long", "estimated hours per trial"] == f"{transitions / 100 / 3600:.1f}"
+    assert cost.loc["td3_long", "basis"].endswith("(the `paper` study's td3_centralized)")
+    n_uavs = paper.env.n_uavs  # MAPPO's env steps are per agent
+    assert cost.loc["mappo", "estimated hours per trial"] == f"{transitions * n_uavs / 1000 / 3600:.1f}"
+    assert cost.loc["mappo", "basis"].endswith("(the `paper` preset)")

@@ -9,7 +9,6 @@ on-station R_fair, against hover_oracle's.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 
@@ -19,7 +18,8 @@ import pandas as pd
 from uav_marl.evaluation_targets import TARGET_FRACTION
 from uav_marl.study import stats
 from uav_marl.study.collect import ON_STATION, StudyData, aggregate, pooled_reference, score_matrix
-from uav_marl.train.config import make_train_config
+from uav_marl.study.spec import load_spec
+from uav_marl.train.config import TrainConfig, make_train_config
 
 PAPER = {"td3_r_fair": 22.0, "ppo_r_fair": 16.0, "band": 1.0}
 """The paper's evaluation R_fair (Fig. 2 d: TD3 about 22, PPO about 16) and the tolerance (+-)
@@ -198,21 +198,32 @@ def paper_budget() -> str:
     return f"{paper.run.episodes:,} episodes of {worlds}, TD3 at {updates} per transition"
 
 
+def paper_trial_config(config: TrainConfig) -> tuple[TrainConfig, str]:
+    """The config a trial of `config`'s algorithm and mode has at the paper's budget, and where it
+    comes from: the `paper` study's arm of that algorithm and mode (its TD3 makes one update per
+    transition of one world), else the `paper` training preset with that algorithm and mode."""
+    paper = load_spec(PAPER_PRESET)
+    for arm in paper.arms:
+        candidate = paper.arm_config(arm, seed=0)
+        if (candidate.run.algo, candidate.run.mode) == (config.run.algo, config.run.mode):
+            return candidate, f"the `paper` study's {arm}"
+    return (make_train_config(PAPER_PRESET, run__algo=config.run.algo, run__mode=config.run.mode),
+            "the `paper` preset")
+
+
 def paper_cost_estimate(data: StudyData) -> pd.DataFrame:
-    """Estimated wall-clock of one trial per arm at the `paper` preset's episode budget, on the trials'
-    machine: the arm's settings with the paper's episodes, scaled from the rate the arm's trials
-    measured in what its algorithm's cost grows with (`Algorithm.cost_basis`: gradient updates for
-    off-policy algorithms, environment steps otherwise)."""
+    """Estimated wall-clock of one trial per arm at the paper's budget, on the trials' machine: the
+    `paper` study's trial of the arm's algorithm and mode (`paper_trial_config`), scaled from the rate
+    the arm's trials measured in what its algorithm's cost grows with (`Algorithm.cost_basis`:
+    gradient updates for off-policy algorithms, environment steps otherwise)."""
     rows = []
-    paper_episodes = make_train_config(PAPER_PRESET).run.episodes
     for arm in data.arms:
         spent = data.budgets[data.budgets["arm"] == arm]
-        arm_config = data.arm_config(arm)
-        at_paper_budget = dataclasses.replace(arm_config, run=dataclasses.replace(arm_config.run,
-                                                                                  episodes=paper_episodes))
-        cost = arm_config.algorithm.cost_basis(at_paper_budget)
+        at_paper_budget, source = paper_trial_config(data.arm_config(arm))
+        cost = at_paper_budget.algorithm.cost_basis(at_paper_budget)
         per_second = (spent[cost.measured] / spent["wall_seconds"]).median()
         hours = cost.planned / per_second / 3600
-        rows.append({"arm": arm, "paper episodes": paper_episodes, "estimated hours per trial": f"{hours:.1f}",
-                     "basis": f"{per_second:.0f} {cost.unit}/s measured, {cost.planned:.3g} {cost.unit}"})
+        rows.append({"arm": arm, "paper episodes": at_paper_budget.run.episodes,
+                     "estimated hours per trial": f"{hours:.1f}",
+                     "basis": f"{per_second:.0f} {cost.unit}/s measured, {cost.planned:.3g} {cost.unit} ({source})"})
     return pd.DataFrame(rows)

@@ -96,8 +96,8 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
         raise ConfigError(f"{archive}: is not empty and holds no study; give a new or empty directory")
     archive.path.mkdir(parents=True, exist_ok=True)
     archive.write_spec(spec)
-    archive.write_engine(source.read_engine())
     engine = source.read_engine()
+    archive.write_engine(engine)
     states = {}
     for trial in source.trials(strict=False):
         states[trial.key] = _archive_trial(source, archive, trial, trial_state(source, trial, engine))

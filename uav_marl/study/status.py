@@ -73,7 +73,8 @@ def trial_state(study: StudyDir, trial: Trial, engine: EngineRecord) -> str:
     run = study.run(trial)
     if trial_done(run):
         return "finished and evaluated" + (" (copied in with --reuse)" if trial.key in engine.reused else "")
-    if not run.path.is_dir() or (_train_rows(run) is None and not run.lock_info_file.exists()):
+    # The lock record first: a trial that has one needs no second read of its train.csv.
+    if not run.path.is_dir() or (not run.lock_info_file.exists() and _train_rows(run) is None):
         return "not started"
     if run.is_run() and run.finished():
         return "trained; final evaluation not done (the next `study resume` or `study report` runs it)"

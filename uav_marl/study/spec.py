@@ -118,7 +118,8 @@ per trial on a CPU: launch it on a cluster). ``td3_update``: centralized TD3 at 
 with SB3's fp32 update against the bf16 update with fused Adam, 5 seeds; its fp32 arm is
 `comparison`'s td3_centralized, so ``--reuse`` of a comparison study skips retraining it.
 ``long``: comparison's four arms at the paper's claim point, 10^4 episodes, with the paper's
-uniform TD3 warm-up and TD3's exact flat fp32 update (about 12 h on 2 cores). ``long_centralized``: its
+uniform TD3 warm-up and TD3's exact flat fp32 update (a TD3 trial takes 3-4 h on one core of an AMD
+EPYC, the study about 40 trial-hours: results/long/ESTIMATE.md). ``long_centralized``: its
 centralized pair, run first; ``long`` then starts with ``--reuse`` of it and trains the shared pair
 only. ``marl``: BenchMARL's MAPPO, IPPO, MADDPG and MASAC (parameter-shared actors; centralized
 critics but IPPO's) beside comparison's four arms, quick budget, paper wind, 5 seeds; start it with

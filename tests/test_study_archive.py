@@ -114,12 +114,18 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     # and its report reads it from the final evaluation's cache (no model is loaded).
     assert finished_trials_by_config(archive.path) == {training_digest(first.config): kept.path}
     other, trials = started_study(tmp_path / "other")
-    assert reuse_trials(trials, other, finished_trials_by_config(archive.path)) == {first.key: str(kept.path)}
+    reused = reuse_trials(trials, other, finished_trials_by_config(archive.path))
+    assert reused == {first.key: str(kept.path)}
+    other.write_engine(EngineRecord(reused=reused, trial_configs=StudyDir.trial_configs(trials)))  # as `_start` does
     copied_model = other.run(first).final_policy
     copied_model.unlink()
     copied_model.write_bytes(b"not a model")  # would fail if it were loaded
     report = write_study_report(other.path, episodes=2, progress=False)
     assert "ppo/seed_1" in report.read_text() and len(json.loads((other.report_dir / "report.json").read_text()))
+    # Its archive says which trial it took with --reuse, and from where.
+    archive_study(other.path, tmp_path / "other_archive")
+    assert (f"| ppo/seed_0 | archived (copied into the study with --reuse from {kept.path}) |\n| ppo/seed_1 | "
+            "not archived: ") in (tmp_path / "other_archive" / "ARCHIVE.md").read_text()
 
     # Archiving again adds what finished since, in place of its curve, and leaves what is there.
     Trainer.resume(study.trial_dir(second)).train(resume=True)

@@ -35,7 +35,8 @@ archive, only trained again elsewhere, but the report shows how far it had come.
 replaces such a curve with the trial's longer one, or with the finished trial, and never with a
 shorter one (a study lost with its machine and started again). An archived trial cannot be
 trained further (`uav-marl train` on it says that no checkpoint is left). ARCHIVE.md says what is
-there, trial by trial.
+there, trial by trial, and which finished trials the study took from another with ``--reuse`` (and from
+where) rather than trained.
 """
 
 from __future__ import annotations
@@ -100,7 +101,10 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     archive.write_engine(engine)
     states = {}
     for trial in source.trials(strict=False):
-        states[trial.key] = _archive_trial(source, archive, trial, trial_state(source, trial, engine))
+        line = _archive_trial(source, archive, trial, trial_state(source, trial, engine))
+        if line == ARCHIVED and trial.key in engine.reused:  # said here too, not only in the report
+            line += f" (copied into the study with --reuse from {engine.reused[trial.key]})"
+        states[trial.key] = line
     atomic_write_text(archive.archive_file, _listing(source, archive, states))
     return archive.path
 
@@ -199,7 +203,7 @@ def _copy_trial(run: RunDir, archive: StudyDir, trial: Trial, paths: list[Path])
 
 
 def _listing(source: StudyDir, archive: StudyDir, states: dict[str, str]) -> str:
-    kept = sum(state == ARCHIVED for state in states.values())
+    kept = sum(state.startswith(ARCHIVED) for state in states.values())
     rows = "\n".join(f"| {key} | {state} |" for key, state in states.items())
     return (f"# Archive of the study '{source.spec().name}'\n\n"
             f"Written by `uav-marl study archive` from `{source.path}`: {kept} of {len(states)} trials, the finished "

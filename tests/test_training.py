@@ -47,7 +47,11 @@ def test_smoke_run_trains_writes_reloads_and_evaluates(tmp_path, algo, mode, vec
     assert list(train_rows["episode"]) == list(range(1, config.run.episodes + 1))
     eval_rows = metrics(run_dir, "eval")
     assert set(eval_rows["scenario"]) == {"eval-a", "eval-b"}
-    policy = load_policy(run_dir)
+    np.random.seed(12345)
+    torch.manual_seed(12345)
+    before = np.random.get_state()[1].copy(), torch.get_rng_state()
+    policy = load_policy(run_dir)  # SB3's load seeds the global generators; ours puts them back
+    assert np.array_equal(np.random.get_state()[1], before[0]) and torch.equal(torch.get_rng_state(), before[1])
     assert isinstance(policy, TrainedPolicy) and policy.mode == mode
     rows, _ = run_episodes(policy, config.env, "eval-a", episodes=2)
     assert len(rows) == 2 and all(np.isfinite(r["r_fair"]) for r in rows)

@@ -88,7 +88,7 @@ them in state.json instead, and loading takes them from there."""
 
 @contextlib.contextmanager
 def global_random_state_kept() -> Iterator[None]:
-    """Building a template model seeds the global generators; put them back afterwards."""
+    """Building or loading an SB3 model seeds the global generators; put them back afterwards."""
     states = np.random.get_state(), torch.get_rng_state(), random.getstate()
     try:
         yield
@@ -152,7 +152,9 @@ def load_model(path: Path, config: TrainConfig, venv: VecEnv | None = None,
     custom.update((key, value) for key, value in (restored or {}).items() if key in custom)
     kwargs: dict[str, Any] = {"env": venv, "force_reset": False} if venv is not None else {}
     try:
-        with warnings.catch_warnings():  # torch's note on a file pickled with another protocol
+        # SB3's load seeds the global generators with the model's seed: a caller's draws stay theirs
+        with warnings.catch_warnings(), global_random_state_kept():
+            # torch's note on a file pickled with another protocol
             warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
             model = algorithm.model_class.load(path if data is None else io.BytesIO(data), device="cpu",
                                                custom_objects=custom, **kwargs)

@@ -7,7 +7,7 @@
 #       --out ~/studies/long_ppo_centralized --max-concurrent 2
 #   uav-marl study run long_centralized --out ~/studies/long_centralized \
 #       --reuse ~/studies/long_ppo_centralized
-#   uav-marl study archive ~/studies/long_centralized results/long
+#   uav-marl study archive ~/studies/long_centralized results/long_centralized
 name: long_ppo_centralized
 train_preset: quick
 seeds: [0, 1, 2, 3, 4]

@@ -1,4 +1,4 @@
-name: long_centralized
+name: long
 train_preset: quick
 seeds:
 - 0
@@ -24,6 +24,24 @@ arms:
     run:
       algo: ppo
       mode: centralized
+  td3_shared:
+    run:
+      algo: td3
+      mode: shared
+    td3:
+      update_to_data: 0.08333333333333333
+  ppo_shared:
+    run:
+      algo: ppo
+      mode: shared
+    ppo:
+      batch_size: 1536
 compare:
 - - td3_centralized
   - ppo_centralized
+- - td3_shared
+  - ppo_shared
+- - td3_centralized
+  - td3_shared
+- - ppo_centralized
+  - ppo_shared

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import sys
@@ -13,7 +14,7 @@ import pytest
 from matplotlib.image import imread
 
 from uav_marl import ConfigError, make_config
-from uav_marl.analysis import per_step
+from uav_marl.analysis import at_edge, per_step
 from uav_marl.cli import main
 from uav_marl.controllers import CONTROLLERS, make_controller
 from uav_marl.demo import run_demo
@@ -83,17 +84,40 @@ def png_ok(path, size=None):
     assert image[..., :3].std() > 0.01, f"{path} looks blank"
 
 
-@pytest.mark.slow
-def test_edge_share_example_tables_every_finished_run(smoke_runs, capsys, monkeypatch):
+def edge_share_example():
     spec = importlib.util.spec_from_file_location("edge_share", ROOT / "examples" / "edge_share.py")
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
-    monkeypatch.setattr(sys, "argv", ["edge_share.py", *map(str, smoke_runs), "--from-step", "0"])
-    example.main()
+    return example
+
+
+def test_edge_share_parking_reference_holds_the_chosen_uavs_on_the_long_edge():
+    config = make_config()
+    _, (trajectory,) = run_episodes(edge_share_example().ParkedHover(config, (0, 2)), config, "eval-a", record=True)
+    late, centre = trajectory.uav_position[64:], trajectory.hotspot_centre[64:]  # after the fly-in
+    on_edge = at_edge(late, config).mean(axis=0)
+    assert on_edge[0] > 0.95 and on_edge[2] > 0.95 and on_edge[1] == 0  # the gust may push one off a step
+    assert np.array_equal(np.sign(late[:, [0, 2], 1]), np.sign(centre[:, [0, 2], 1]))  # its hotspot's side
+    assert np.median(np.abs(late[:, [0, 2], 0] - centre[:, [0, 2], 0])) < 1.0  # keeping pace along x
+    assert np.median(np.linalg.norm(late[:, 1] - centre[:, 1], axis=-1)) < 1.0  # UAV 1 hovers on its centre
+
+
+@pytest.mark.slow
+def test_edge_share_example_tables_every_finished_run(smoke_runs, capsys, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["edge_share.py", *map(str, smoke_runs), "--from-step", "0", "--parked", "2"])
+    edge_share_example().main()
     table = capsys.readouterr().out
     assert "| hover_oracle | " in table and "0% / 0% / 0%" in table
+    assert "| hover_oracle, UAV 2 parked | " in table  # what it does: the test above (these runs' episodes are short)
     for run in smoke_runs:
         assert f"| {run.name} | " in table
+
+
+def test_edge_share_example_reads_parked_uavs_and_names_bad_ones():
+    example = edge_share_example()
+    assert example.uav_list("2,0,2") == (0, 2)
+    with pytest.raises(argparse.ArgumentTypeError, match="got 'a,1'; allowed: UAV indices"):
+        example.uav_list("a,1")
 
 
 @pytest.mark.slow

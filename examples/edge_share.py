@@ -90,6 +90,8 @@ def main() -> None:
         parser.error("no finished run among the given paths")
     train_config = load_train_config(runs[0] / "config.yaml")
     config = train_config.env
+    if args.episodes is not None and args.episodes < 1:
+        parser.error(f"--episodes: got {args.episodes}; allowed: 1 or more")
     episodes = args.episodes or train_config.run.eval_episodes
     n_uavs = len(config.hotspots.centres)  # hotspot d is served by UAV d
     if not all(0 <= d < n_uavs for d in args.parked):

@@ -93,9 +93,8 @@ def main() -> None:
     if args.episodes is not None and args.episodes < 1:
         parser.error(f"--episodes: got {args.episodes}; allowed: 1 or more")
     episodes = args.episodes or train_config.run.eval_episodes
-    n_uavs = len(config.hotspots.centres)  # hotspot d is served by UAV d
-    if not all(0 <= d < n_uavs for d in args.parked):
-        parser.error(f"--parked: got {args.parked}; allowed: UAV indices from 0 to {n_uavs - 1}")
+    if not all(0 <= d < config.n_uavs for d in args.parked):
+        parser.error(f"--parked: got {args.parked}; allowed: UAV indices from 0 to {config.n_uavs - 1}")
     parked = f"hover_oracle, UAV{'s' if len(args.parked) > 1 else ''} {' and '.join(map(str, args.parked))} parked"
     rows = [edge_row("hover_oracle", make_controller("hover_oracle", config), config, episodes, args.from_step),
             edge_row(parked, ParkedHover(config, args.parked), config, episodes, args.from_step)]

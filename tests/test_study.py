@@ -500,7 +500,8 @@ def test_the_long_study_is_comparison_at_ten_thousand_episodes_and_reuses_its_ce
     assert centralized.compare == (("td3_centralized", "ppo_centralized"),)
 
 
-@pytest.mark.parametrize(("example", "preset"), [("long_ppo_centralized", "long"), ("marl_on_policy", "marl")])
+@pytest.mark.parametrize(("example", "preset"), [("long_ppo_centralized", "long"), ("marl_on_policy", "marl"),
+                                                    ("marl_masac_seed_2", "marl")])
 def test_the_example_studies_of_part_of_a_preset_train_as_its_trials_do(example, preset):
     """Their trials are the preset's, so `--reuse` of them (or of their archives) copies them."""
     from uav_marl.train.config import training_digest

@@ -20,7 +20,7 @@ from uav_marl.config import ConfigError, sha256
 from uav_marl.evaluation_dir import EvaluationDir
 from uav_marl.report import evaluated_run
 from uav_marl.study.archive import archive_study, archived_paths, curve_paths
-from uav_marl.study.engine import finished_trials_by_config, resume_study, reuse_trials, run_study
+from uav_marl.study.engine import continued_record, finished_trials_by_config, resume_study, reuse_trials, run_study
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
 from uav_marl.study.spec import spec_from_dict
@@ -126,6 +126,20 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     archive_study(other.path, tmp_path / "other_archive")
     assert (f"| ppo/seed_0 | archived (copied into the study with --reuse from {kept.path}) |\n| ppo/seed_1 | "
             "not archived: ") in (tmp_path / "other_archive" / "ARCHIVE.md").read_text()
+    # A study continued from that archive (a new machine) names both steps back to the study that trained it.
+    via = StudyDir(tmp_path / "other_archive").run(first).path
+    third, trials = started_study(tmp_path / "third")
+    assert reuse_trials(trials, third, finished_trials_by_config(via.parents[2])) == {
+        first.key: f"{via}, copied there from {kept.path}"}
+    # It keeps the record of the drivers of an archive of the same study, before its own, and no other study's.
+    StudyDir(via.parents[2]).write_engine(StudyDir(via.parents[2]).read_engine().with_driver(
+        "tiny_archive-1", 2, 1, "the earlier machine"))
+    record = continued_record(EngineRecord().with_driver("tiny_archive-2", 1, 1, "this machine"), spec_from_dict(SPEC),
+                              [via.parents[2], archive.path])
+    assert record.experiments == ("tiny_archive-1", "tiny_archive-2")
+    assert record.recorded("machine") == ["the earlier machine", "this machine"]
+    renamed = spec_from_dict({**SPEC, "name": "another_study"})
+    assert continued_record(EngineRecord(), renamed, [via.parents[2]]) == EngineRecord()
 
     # Archiving again adds what finished since, in place of its curve, and leaves what is there.
     Trainer.resume(study.trial_dir(second)).train(resume=True)

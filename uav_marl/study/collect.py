@@ -83,7 +83,7 @@ class StudyData:
 
     @property
     def reused(self) -> dict[str, str]:
-        """{trial key: source run directory} of the trials `--reuse` copied in (engine.json)."""
+        """{trial key: where `--reuse` copied it from (engine.json, `EngineRecord.reused`)}."""
         return dict(self.engine.reused)
 
     def arm_config(self, arm: str) -> TrainConfig:

@@ -19,6 +19,7 @@ The study directory's layout, its lock and engine.json are `uav_marl.study.study
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import importlib.util
@@ -316,12 +317,26 @@ def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
     shutil.copy2(source, target)
 
 
+def copy_provenance(origin: Path) -> str:
+    """Where a trial copied from run directory `origin` comes from: `origin`, and, where its study
+    had itself copied it in with `--reuse`, where from (so a study continued from its archive on a
+    new machine still names the study that trained each trial)."""
+    source = StudyDir(origin.parents[2])
+    earlier = None
+    if source.started():
+        try:
+            earlier = source.read_engine().reused.get(f"{origin.parent.name}/{origin.name}")
+        except (OSError, ValueError) as err:
+            logger.warning(f"--reuse: {source.engine_file} unreadable ({err}); {origin}'s own origin is not recorded")
+    return f"{origin}, copied there from {earlier}" if earlier else str(origin)
+
+
 def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]) -> dict[str, str]:
     """Copy the `finished` trials (`finished_trials_by_config`) into the `trials` that train the
     same; each copy lands whole or not at all (copied beside, then renamed). The
     checkpoints and the final model, nearly all of a study's run's bytes, are hard links to the origin's.
 
-    Returns {"<arm>/seed_<k>": source run directory} of the copies.
+    Returns {"<arm>/seed_<k>": the source run directory (`copy_provenance`)} of the copies.
     """
     copies = {}
     for trial in trials:
@@ -330,7 +345,7 @@ def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]
             continue
         study.place_copy(trial, functools.partial(
             shutil.copytree, origin, copy_function=functools.partial(_link_or_copy, RunDir(origin))))
-        copies[trial.key] = str(origin)
+        copies[trial.key] = copy_provenance(origin)
     return copies
 
 
@@ -345,8 +360,27 @@ def _start(spec: StudySpec, study: StudyDir, storage: str | None, address: str |
     if sources:
         logger.info(f"reused {len(reused)} of {len(trials)} trials from {', '.join(map(str, sources))}")
     engine = EngineRecord(storage=storage, address=address, reused=reused, trial_configs=study.trial_configs(trials))
+    engine = continued_record(engine, spec, sources)
     study.write_engine(engine)
     return _launch(spec, trials, study, engine, max_concurrent, progress, address)
+
+
+def continued_record(engine: EngineRecord, spec: StudySpec, sources: Sequence[Path]) -> EngineRecord:
+    """`engine` with the drivers of the `sources` that hold this same study (its archive, or the
+    study itself on another machine) before its own: a study continued on a new machine from its
+    archive still says where, and how many at a time, its earlier trials ran."""
+    experiments, drivers = [], {}
+    for source in sources:
+        other = StudyDir(source)
+        if not (other.started() and other.spec().to_dict() == spec.to_dict()):
+            continue
+        earlier = other.read_engine()
+        experiments += [name for name in earlier.experiments if name not in experiments]
+        drivers |= {name: driver for name, driver in earlier.drivers.items() if name not in drivers}
+    if experiments:
+        logger.info(f"{spec.name}: continued from {len(experiments)} earlier drivers' record")
+    return dataclasses.replace(engine, experiments=(*experiments, *engine.experiments),
+                               drivers={**drivers, **engine.drivers})
 
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,

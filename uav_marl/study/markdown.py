@@ -327,8 +327,9 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
               f"{', '.join(map(str, sorted(data.scores['seed'].unique())))} (the spec's seeds: "
               f"{', '.join(map(str, spec.seeds))}) on the `{spec.train_preset}` training preset, with the configs the "
               "engine resolved when the study started (engine.json; each trial's `config.yaml`).")
-    reuse_note = (f"Copied from another study with `--reuse` (trained by it, so their wall-clock is that "
-                  f"study's, under its load): {', '.join(f'{t} (from {src})' for t, src in data.reused.items())}."
+    reuse_note = (f"Copied from another study with `--reuse`, or from this study's archive on another machine "
+                  f"(each trained by the last study it names, so its wall-clock is that study's, under its load): "
+                  f"{', '.join(f'{t} (from {src})' for t, src in data.reused.items())}."
                   if data.reused else "")
     notes = "\n\n".join(n for n in (unrecorded_note(data), reuse_note, code_note(data.code) if data.code else "")
                         if n)

@@ -96,7 +96,8 @@ class EngineRecord:
     address: str | None = None
     """The Ray cluster given at the start; None: a private local Ray per driver."""
     reused: Mapping[str, str] = field(default_factory=dict)
-    """{trial key: source run directory} of the trials ``--reuse`` copied in."""
+    """{trial key: source run directory} of the trials ``--reuse`` copied in; where the source's study
+    had itself copied the trial in, ", copied there from <its origin>" follows (`copy_provenance`)."""
     experiments: tuple[str, ...] = ()
     """The names of the Tune experiments the drivers ran, in order."""
     drivers: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)

@@ -20,7 +20,14 @@ from uav_marl.config import ConfigError, sha256
 from uav_marl.evaluation_dir import EvaluationDir
 from uav_marl.report import evaluated_run
 from uav_marl.study.archive import archive_study, archived_paths, curve_paths
-from uav_marl.study.engine import continued_record, finished_trials_by_config, resume_study, reuse_trials, run_study
+from uav_marl.study.engine import (
+    continued_record,
+    copy_provenance,
+    finished_trials_by_config,
+    resume_study,
+    reuse_trials,
+    run_study,
+)
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
 from uav_marl.study.spec import spec_from_dict
@@ -131,6 +138,10 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     third, trials = started_study(tmp_path / "third")
     assert reuse_trials(trials, third, finished_trials_by_config(via.parents[2])) == {
         first.key: f"{via}, copied there from {kept.path}"}
+    # Archived again after a study continued from it, an archive that was its own source is named once.
+    own = StudyDir(via.parents[2])
+    own.write_engine(EngineRecord(reused={first.key: f"{via}, copied there from {kept.path}"}))
+    assert copy_provenance(via) == f"{via}, copied there from {kept.path}"
     # It keeps the record of the drivers of an archive of the same study, before its own, and no other study's.
     StudyDir(via.parents[2]).write_engine(StudyDir(via.parents[2]).read_engine().with_driver(
         "tiny_archive-1", 2, 1, "the earlier machine"))

@@ -328,7 +328,11 @@ def copy_provenance(origin: Path) -> str:
             earlier = source.read_engine().reused.get(f"{origin.parent.name}/{origin.name}")
         except (OSError, ValueError) as err:
             logger.warning(f"--reuse: {source.engine_file} unreadable ({err}); {origin}'s own origin is not recorded")
-    return f"{origin}, copied there from {earlier}" if earlier else str(origin)
+    if earlier is None:
+        return str(origin)
+    if earlier == str(origin) or earlier.startswith(f"{origin}, "):  # an archive that was its study's own source
+        return earlier
+    return f"{origin}, copied there from {earlier}"
 
 
 def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]) -> dict[str, str]:

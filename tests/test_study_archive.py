@@ -20,16 +20,10 @@ from uav_marl.config import ConfigError, sha256
 from uav_marl.evaluation_dir import EvaluationDir
 from uav_marl.report import evaluated_run
 from uav_marl.study.archive import archive_study, archived_paths, curve_paths
-from uav_marl.study.engine import (
-    continued_record,
-    copy_provenance,
-    finished_trials_by_config,
-    resume_study,
-    reuse_trials,
-    run_study,
-)
+from uav_marl.study.engine import resume_study, run_study
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
+from uav_marl.study.reuse import continued_record, copy_provenance, finished_trials_by_config, reuse_trials
 from uav_marl.study.spec import spec_from_dict
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import training_digest

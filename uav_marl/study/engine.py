@@ -19,13 +19,10 @@ The study directory's layout, its lock and engine.json are `uav_marl.study.study
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import functools
 import hashlib
 import importlib.util
 import logging
 import os
-import shutil
 import tempfile
 import time
 import uuid
@@ -39,10 +36,11 @@ from uav_marl.config import ConfigError
 from uav_marl.provenance import cpu_model
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation
 from uav_marl.study.progress import StudyProgress
+from uav_marl.study.reuse import continued_record, finished_trials_by_config, reuse_trials
 from uav_marl.study.spec import StudySpec, Trial, load_spec
 from uav_marl.study.stopping import GracefulStop, clear_stop_requests
-from uav_marl.study.studydir import EngineRecord, StudyDir, trial_done
-from uav_marl.train.config import train_config_from_dict, train_config_to_dict, training_digest
+from uav_marl.study.studydir import EngineRecord, StudyDir
+from uav_marl.train.config import train_config_from_dict, train_config_to_dict
 from uav_marl.train.rundir import LegacyCheckpointError, RunDir
 from uav_marl.train.runner import Trainer
 
@@ -290,69 +288,6 @@ def run_study(spec: str | os.PathLike | StudySpec, out: str | os.PathLike | None
         return _start(spec, study, storage, address, max_concurrent, progress, sources)
 
 
-def finished_trials_by_config(source: Path) -> dict[str, Path]:
-    """{training digest: run directory} of `source`'s finished, evaluated trials; a trial whose
-    config this code cannot read (another version's fields) is skipped with a warning."""
-    finished: dict[str, Path] = {}
-    for run_dir in StudyDir(source).run_dirs():
-        run = RunDir(run_dir)
-        try:
-            if trial_done(run):
-                finished.setdefault(training_digest(run.config()), run_dir)
-        except (ConfigError, OSError, ValueError) as err:
-            logger.warning(f"--reuse: skipping {run_dir} ({str(err).splitlines()[0]})")
-    return finished
-
-
-def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
-    """Hard-link a file of `origin` that is never written again once in place (a checkpoint's or
-    the final model: written beside, then renamed), else copy it (an archive's acting policy, under
-    1 MB, among them); copy where no link can go."""
-    if Path(source) == origin.final_model or origin.checkpoints_dir in Path(source).parents:
-        try:
-            os.link(source, target)
-            return
-        except OSError:  # another file system, or one without hard links
-            pass
-    shutil.copy2(source, target)
-
-
-def copy_provenance(origin: Path) -> str:
-    """Where a trial copied from run directory `origin` comes from: `origin`, and, where its study
-    had itself copied it in with `--reuse`, where from (so a study continued from its archive on a
-    new machine still names the study that trained each trial)."""
-    source = StudyDir(origin.parents[2])
-    earlier = None
-    if source.started():
-        try:
-            earlier = source.read_engine().reused.get(f"{origin.parent.name}/{origin.name}")
-        except (OSError, ValueError) as err:
-            logger.warning(f"--reuse: {source.engine_file} unreadable ({err}); {origin}'s own origin is not recorded")
-    if earlier is None:
-        return str(origin)
-    if earlier == str(origin) or earlier.startswith(f"{origin}, "):  # an archive that was its study's own source
-        return earlier
-    return f"{origin}, copied there from {earlier}"
-
-
-def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]) -> dict[str, str]:
-    """Copy the `finished` trials (`finished_trials_by_config`) into the `trials` that train the
-    same; each copy lands whole or not at all (copied beside, then renamed). The
-    checkpoints and the final model, nearly all of a study's run's bytes, are hard links to the origin's.
-
-    Returns {"<arm>/seed_<k>": the source run directory (`copy_provenance`)} of the copies.
-    """
-    copies = {}
-    for trial in trials:
-        origin = finished.get(training_digest(trial.config))
-        if origin is None:
-            continue
-        study.place_copy(trial, functools.partial(
-            shutil.copytree, origin, copy_function=functools.partial(_link_or_copy, RunDir(origin))))
-        copies[trial.key] = copy_provenance(origin)
-    return copies
-
-
 def _start(spec: StudySpec, study: StudyDir, storage: str | None, address: str | None,
            max_concurrent: int | None, progress: bool, sources: Sequence[Path]) -> Path:
     finished: dict[str, Path] = {}
@@ -367,24 +302,6 @@ def _start(spec: StudySpec, study: StudyDir, storage: str | None, address: str |
     engine = continued_record(engine, spec, sources)
     study.write_engine(engine)
     return _launch(spec, trials, study, engine, max_concurrent, progress, address)
-
-
-def continued_record(engine: EngineRecord, spec: StudySpec, sources: Sequence[Path]) -> EngineRecord:
-    """`engine` with the drivers of the `sources` that hold this same study (its archive, or the
-    study itself on another machine) before its own: a study continued on a new machine from its
-    archive still says where, and how many at a time, its earlier trials ran."""
-    experiments, drivers = [], {}
-    for source in sources:
-        other = StudyDir(source)
-        if not (other.started() and other.spec().to_dict() == spec.to_dict()):
-            continue
-        earlier = other.read_engine()
-        experiments += [name for name in earlier.experiments if name not in experiments]
-        drivers |= {name: driver for name, driver in earlier.drivers.items() if name not in drivers}
-    if experiments:
-        logger.info(f"{spec.name}: continued from {len(experiments)} earlier drivers' record")
-    return dataclasses.replace(engine, experiments=(*experiments, *engine.experiments),
-                               drivers={**drivers, **engine.drivers})
 
 
 def resume_study(study_dir: str | os.PathLike, max_concurrent: int | None = None, progress: bool = True,

@@ -137,14 +137,13 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     own.write_engine(EngineRecord(reused={first.key: f"{via}, copied there from {kept.path}"}))
     assert copy_provenance(via) == f"{via}, copied there from {kept.path}"
     # It keeps the record of the drivers of an archive of the same study, before its own, and no other study's.
-    StudyDir(via.parents[2]).write_engine(StudyDir(via.parents[2]).read_engine().with_driver(
-        "tiny_archive-1", 2, 1, "the earlier machine"))
+    own.write_engine(own.read_engine().with_driver("tiny_archive-1", 2, 1, "the earlier machine"))
     record = continued_record(EngineRecord().with_driver("tiny_archive-2", 1, 1, "this machine"), spec_from_dict(SPEC),
-                              [via.parents[2], archive.path])
+                              [own.path, archive.path])
     assert record.experiments == ("tiny_archive-1", "tiny_archive-2")
     assert record.recorded("machine") == ["the earlier machine", "this machine"]
     renamed = spec_from_dict({**SPEC, "name": "another_study"})
-    assert continued_record(EngineRecord(), renamed, [via.parents[2]]) == EngineRecord()
+    assert continued_record(EngineRecord(), renamed, [own.path]) == EngineRecord()
 
     # Archiving again adds what finished since, in place of its curve, and leaves what is there.
     Trainer.resume(study.trial_dir(second)).train(resume=True)

@@ -23,7 +23,13 @@ from uav_marl.study.archive import archive_study, archived_paths, curve_paths
 from uav_marl.study.engine import resume_study, run_study
 from uav_marl.study.final_eval import final_evaluation
 from uav_marl.study.report import write_study_report
-from uav_marl.study.reuse import continued_record, copy_provenance, finished_trials_by_config, reuse_trials
+from uav_marl.study.reuse import (
+    continued_record,
+    copy_provenance,
+    finished_trials_by_config,
+    recorded_copies,
+    reuse_trials,
+)
 from uav_marl.study.spec import spec_from_dict
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import training_digest
@@ -135,7 +141,7 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     # Archived again after a study continued from it, an archive that was its own source is named once.
     own = StudyDir(via.parents[2])
     own.write_engine(EngineRecord(reused={first.key: f"{via}, copied there from {kept.path}"}))
-    assert copy_provenance(via) == f"{via}, copied there from {kept.path}"
+    assert copy_provenance(via, recorded_copies(own.path)) == f"{via}, copied there from {kept.path}"
     # It keeps the record of the drivers of an archive of the same study, before its own, and no other study's.
     own.write_engine(own.read_engine().with_driver("tiny_archive-1", 2, 1, "the earlier machine"))
     record = continued_record(EngineRecord().with_driver("tiny_archive-2", 1, 1, "this machine"), spec_from_dict(SPEC),

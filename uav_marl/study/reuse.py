@@ -13,7 +13,7 @@ import functools
 import logging
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from uav_marl.config import ConfigError
@@ -52,17 +52,24 @@ def _link_or_copy(origin: RunDir, source: str, target: str) -> None:
     shutil.copy2(source, target)
 
 
-def copy_provenance(origin: Path) -> str:
+def recorded_copies(source: Path) -> dict[str, str]:
+    """{trial key: origin} of the trials study `source` had itself copied in with `--reuse` (its
+    engine.json's `reused`); empty where it records none or cannot be read (said in a warning)."""
+    study = StudyDir(source)
+    if not study.started():
+        return {}
+    try:
+        return dict(study.read_engine().reused)
+    except (OSError, ValueError) as err:
+        logger.warning(f"--reuse: {study.engine_file} unreadable ({err}); its trials' own origins are not recorded")
+        return {}
+
+
+def copy_provenance(origin: Path, recorded: Mapping[str, str]) -> str:
     """Where a trial copied from run directory `origin` comes from: `origin`, and, where its study
-    had itself copied it in with `--reuse`, where from (so a study continued from its archive on a
-    new machine still names the study that trained each trial)."""
-    source = StudyDir(origin.parents[2])
-    earlier = None
-    if source.started():
-        try:
-            earlier = source.read_engine().reused.get(f"{origin.parent.name}/{origin.name}")
-        except (OSError, ValueError) as err:
-            logger.warning(f"--reuse: {source.engine_file} unreadable ({err}); {origin}'s own origin is not recorded")
+    had itself copied it in with `--reuse` (`recorded`: that study's `recorded_copies`), where from;
+    so a study continued from its archive on a new machine still names the study that trained each trial."""
+    earlier = recorded.get(f"{origin.parent.name}/{origin.name}")
     if earlier is None:
         return str(origin)
     if earlier == str(origin) or earlier.startswith(f"{origin}, "):  # an archive that was its study's own source
@@ -77,14 +84,17 @@ def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]
 
     Returns {"<arm>/seed_<k>": the source run directory (`copy_provenance`)} of the copies.
     """
-    copies = {}
+    copies, recorded = {}, {}
     for trial in trials:
         origin = finished.get(training_digest(trial.config))
         if origin is None:
             continue
         study.place_copy(trial, functools.partial(
             shutil.copytree, origin, copy_function=functools.partial(_link_or_copy, RunDir(origin))))
-        copies[trial.key] = copy_provenance(origin)
+        source = origin.parents[2]  # <study>/trials/<arm>/seed_<k>
+        if source not in recorded:  # each source's engine.json is read once
+            recorded[source] = recorded_copies(source)
+        copies[trial.key] = copy_provenance(origin, recorded[source])
     return copies
 
 

@@ -93,16 +93,17 @@ class StudyData:
     def seeds_of(self, arm: str) -> int:
         return int(self.scores.loc[self.scores["arm"] == arm, "seed"].nunique())
 
+    def trained_here(self) -> list[Trial]:
+        """The finished trials this study directory trained (not copied in with `--reuse`)."""
+        return [t for t in self.trials if t.key not in self.reused and trial_done(self.study.run(t))]
+
     def wall_clock_minutes(self) -> float:
-        """Minutes from the first trial's creation to the last final evaluation (trials copied from
-        another study with `--reuse` left out)."""
+        """Minutes from the first of `trained_here`'s creation to the last one's final evaluation
+        (nan when there are none)."""
         created, ended = [], []
-        for trial in self.trials:
-            run, final = self.study.run(trial), self.study.final_eval(trial)
-            if trial.key in self.reused or not trial_done(run):
-                continue
-            created.append(datetime.datetime.fromisoformat(run.manifest()["created"]).timestamp())
-            ended.append(final.info_file.stat().st_mtime)
+        for trial in self.trained_here():
+            created.append(datetime.datetime.fromisoformat(self.study.run(trial).manifest()["created"]).timestamp())
+            ended.append(self.study.final_eval(trial).info_file.stat().st_mtime)
         return (max(ended) - min(created)) / 60 if created else math.nan
 
 

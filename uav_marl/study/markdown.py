@@ -181,6 +181,18 @@ def resources_text(data: StudyData) -> str:
     return f"{cpu_text} and {' or '.join(map(str, threads))} torch thread{'' if threads == [1] else 's'} each"
 
 
+def wall_clock_text(data: StudyData) -> str:
+    """The study's wall-clock over the trials it trained itself; those copied in are timed where they trained."""
+    minutes, trained = data.wall_clock_minutes(), len(data.trained_here())
+    copied = len(data.scores) // len(EVAL_SCENARIOS) - trained
+    if not math.isfinite(minutes):
+        return "not measured (every finished trial was copied in)"
+    if not copied:
+        return f"{minutes:.0f} min"
+    return (f"{minutes:.0f} min over the {_plural(trained, 'trial')} trained here (the {copied} copied in with "
+            "--reuse were timed where they trained: the budgets table)")
+
+
 def machines_text(data: StudyData) -> str:
     """Where the trials ran: the drivers' machines (engine.json), or the cluster."""
     machines = list(dict.fromkeys(data.engine.recorded("machine")))
@@ -322,7 +334,6 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
              f"Continue with `uav-marl study resume {data.study}`")
     missing = (f"**Missing: {len(data.missing)} trials have not finished** ({', '.join(data.missing)}); every "
                f"number below leaves them out. {go_on}.\n\n" if data.missing else "")
-    wall_clock = data.wall_clock_minutes()
     trials = (f"{len(data.scores) // len(EVAL_SCENARIOS)} finished trials: arms {', '.join(data.arms)} x seeds "
               f"{', '.join(map(str, sorted(data.scores['seed'].unique())))} (the spec's seeds: "
               f"{', '.join(map(str, spec.seeds))}) on the `{spec.train_preset}` training preset, with the configs the "
@@ -346,8 +357,7 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
                 "`sweep.csv` has it)")
     text = TEMPLATE.substitute(
         name=spec.name, missing=missing, trials=trials, machines=machines_text(data),
-        wall_clock=f"{wall_clock:.0f} min" if math.isfinite(wall_clock) else "not measured (every finished trial "
-        "was copied in)", concurrency=concurrency_text(data),
+        wall_clock=wall_clock_text(data), concurrency=concurrency_text(data),
         resources=resources_text(data), report_machine=machine_line(), notes=notes, episodes=episodes,
         seed=EVAL_SEED, reps=stats.REPS, on_station_rule=on_station_rule(data.arm_config(data.arms[0]).env),
         budget_text=budget_text(data, budgets), budgets=frame_table(_budget_cells(budgets)),

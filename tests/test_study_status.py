@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import math
@@ -46,6 +47,12 @@ def test_status_names_each_trials_state_and_the_time_left(tmp_path, monkeypatch,
         study.run(second).lock_info_file.write_text(json.dumps(
             {"pid": os.getpid(), "host": socket.gethostname(), "started": started.isoformat(), "command": "test"}))
         assert f"| ppo/seed_1 | {state}" in study_status(study.path)
+    # A trial copied in with --reuse names the study directory it was copied from.
+    archive = tmp_path / "archive"
+    study.write_engine(dataclasses.replace(study.read_engine(), reused={
+        first.key: f"{archive / 'trials' / first.key}, copied there from {tmp_path / 'lost' / 'trials' / first.key}"}))
+    copied = f"| ppo/seed_0 | finished and evaluated (copied in with --reuse from {archive}) |"
+    assert copied in study_status(study.path)
     # Not started: no run directory.
     shutil.rmtree(study.run(second).path)
     assert "| ppo/seed_1 | not started | 0 / " in study_status(study.path)

@@ -72,7 +72,10 @@ def trial_state(study: StudyDir, trial: Trial, engine: EngineRecord) -> str:
     """`trial`'s state in words, as `study status` and ARCHIVE.md say it (see the module)."""
     run = study.run(trial)
     if trial_done(run):
-        return "finished and evaluated" + (" (copied in with --reuse)" if trial.key in engine.reused else "")
+        copied = engine.reused.get(trial.key)  # "<study>/trials/<arm>/seed_<k>[, copied there from ...]"
+        if copied is None:
+            return "finished and evaluated"
+        return f"finished and evaluated (copied in with --reuse from {Path(copied.split(', ')[0]).parents[2]})"
     # The lock record first: a trial that has one needs no second read of its train.csv.
     if not run.path.is_dir() or (not run.lock_info_file.exists() and _train_rows(run) is None):
         return "not started"

@@ -247,7 +247,7 @@ def test_smoke_study_through_the_cli_matches_plain_training_and_reports(tmp_path
     text = (second / "report" / "report.md").read_text()
     assert "td3_bf16" in text and "Copied from another study with `--reuse`" in text
     # Its wall-clock covers the trials it trained; the copies were timed where they trained.
-    assert re.search(r"study wall-clock \d+ min over the 2 trials trained here \(the 2 copied in with --reuse", text)
+    assert re.search(r"study wall-clock \d+ min \(the 2 trials trained here; the 2 copied in with --reuse", text)
     # Several sources: every trial is found, the first source given wins a config both hold.
     third = tmp_path / "third"
     run_cli("study", "run", str(grown), "--out", str(third), "--reuse", str(study), str(second))

@@ -5,6 +5,9 @@ machine the report is written on."""
 
 from __future__ import annotations
 
+import dataclasses
+import datetime
+import json
 import math
 import types
 import warnings
@@ -28,7 +31,7 @@ from uav_marl.study.collect import (
 )
 from uav_marl.study.figures import final_scores_figure
 from uav_marl.study.final_eval import final_evaluation
-from uav_marl.study.markdown import concurrency_text, render
+from uav_marl.study.markdown import concurrency_text, render, wall_clock_text
 from uav_marl.study.spec import load_spec, spec_from_dict
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import make_train_config
@@ -168,6 +171,34 @@ def test_concurrency_is_each_drivers(tmp_path):
     assert concurrency_text(data) == "trials at once not recorded"
 
 
+def test_the_study_wall_clock_is_the_trials_trained_here_from_their_recorded_times(tmp_path):
+    """From the first creation to the last `evaluated_at` over the trials not copied in (no file
+    mtime: a checkout resets it); a final evaluation older than `evaluated_at` gives a lower bound."""
+    data = study_data(tmp_path, on_station={"td3": 22.0, "ppo": 16.0}, average={"td3": 18.0, "ppo": 14.0})
+    start = datetime.datetime(2026, 12, 24, 15, 0, tzinfo=datetime.UTC)
+    for k, trial in enumerate(data.trials):
+        run = data.study.run(trial)
+        run.path.mkdir(parents=True)
+        run.manifest_file.write_text(json.dumps({"created": (start + datetime.timedelta(minutes=k)).isoformat(),
+                                                 "finished": True}))
+        final = FinalEvalDir.of(run)
+        final.path.mkdir()
+        final.info_file.write_text(json.dumps({"wall_seconds": 600.0, "evaluation_seconds": 60.0, "evaluated_at": (
+            start + datetime.timedelta(minutes=k + 30)).isoformat()}))
+    last = len(data.trials) - 1
+    assert data.wall_clock_minutes() == (last + 30, 0)
+    assert wall_clock_text(data) == f"{last + 30} min"
+    # Copied trials are left out, and said to be timed where they trained.
+    data.engine = dataclasses.replace(data.engine, reused={t.key: "elsewhere" for t in data.trials[1:]})
+    assert data.wall_clock_minutes() == (30, 0)
+    assert wall_clock_text(data).startswith(f"30 min (the 1 trial trained here; the {last} copied in with --reuse")
+    # An evaluation that predates evaluated_at ends at creation + training + evaluation seconds.
+    final = FinalEvalDir.of(data.study.run(data.trials[0]))
+    final.info_file.write_text(json.dumps({"wall_seconds": 600.0, "evaluation_seconds": 60.0}))
+    assert data.wall_clock_minutes() == (11, 1)
+    assert "at least: 1 of them evaluated before info.json recorded when" in wall_clock_text(data)
+
+
 def test_a_final_evaluation_cached_without_on_station_figures_is_redone(tmp_path):
     """A trial evaluated before episodes carried the on-station metrics gets them at its next
     report: the cache is recomputed, to the same numbers (the evaluation is deterministic)."""
@@ -179,8 +210,9 @@ def test_a_final_evaluation_cached_without_on_station_figures_is_redone(tmp_path
     final.episodes_file.write_text(episodes.drop(columns=[ON_STATION, "arrival_step"]).to_csv(index=False))
     again = final_evaluation(run.path, episodes=1, sweep_episodes=1)
     pd.testing.assert_frame_equal(pd.read_csv(final.episodes_file), episodes)
-    assert {k: v for k, v in again.items() if k != "evaluation_seconds"} == \
-        {k: v for k, v in info.items() if k != "evaluation_seconds"}
+    timing = ("evaluation_seconds", "evaluated_at")
+    assert {k: v for k, v in again.items() if k not in timing} == {k: v for k, v in info.items() if k not in timing}
+    assert datetime.datetime.fromisoformat(again["evaluated_at"]).tzinfo is not None
     assert final_evaluation(run.path, episodes=1, sweep_episodes=1) == again  # now it is the cache
 
 

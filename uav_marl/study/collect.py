@@ -97,14 +97,22 @@ class StudyData:
         """The finished trials this study directory trained (not copied in with `--reuse`)."""
         return [t for t in self.trials if t.key not in self.reused and trial_done(self.study.run(t))]
 
-    def wall_clock_minutes(self) -> float:
+    def wall_clock_minutes(self) -> tuple[float, int]:
         """Minutes from the first of `trained_here`'s creation to the last one's final evaluation
-        (nan when there are none)."""
-        created, ended = [], []
+        (nan when there are none), and how many of them end at a lower bound: a final evaluation
+        written before info.json recorded `evaluated_at` ends at the trial's creation plus its
+        training and evaluation seconds (time stopped between sessions left out)."""
+        created, ended, bounded = [], [], 0
         for trial in self.trained_here():
-            created.append(datetime.datetime.fromisoformat(self.study.run(trial).manifest()["created"]).timestamp())
-            ended.append(self.study.final_eval(trial).info_file.stat().st_mtime)
-        return (max(ended) - min(created)) / 60 if created else math.nan
+            start = datetime.datetime.fromisoformat(self.study.run(trial).manifest()["created"]).timestamp()
+            info = self.study.final_eval(trial).info()
+            if "evaluated_at" in info:
+                end = datetime.datetime.fromisoformat(info["evaluated_at"]).timestamp()
+            else:
+                end, bounded = start + info["wall_seconds"] + info.get("evaluation_seconds", 0.0), bounded + 1
+            created.append(start)
+            ended.append(end)
+        return ((max(ended) - min(created)) / 60 if created else math.nan), bounded
 
 
 def episode_means(frame: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:

@@ -3,14 +3,16 @@
 ``final_eval/`` (`FinalEvalDir`) holds ``episodes.csv`` (K episodes per evaluation scenario on the
 fixed evaluation seed, with every metric of `run_episodes`, on-station R_fair included),
 ``sweep.csv`` (the wind-speed sweep) and ``info.json`` (K, the trained model's checksum, which an
-archive's acting policy of it keeps (`RunDir.trained_model_sha256`), and the budget
-the run spent: episodes, environment steps, gradient updates, wall-clock). A cache whose K or
+archive's acting policy of it keeps (`RunDir.trained_model_sha256`), the budget
+the run spent: episodes, environment steps, gradient updates, wall-clock, and when it was
+evaluated, `evaluated_at`: a file's mtime does not survive a git checkout). A cache whose K or
 model checksum differ, or whose episodes lack the on-station metrics (written before they
 existed), is recomputed; the evaluation is deterministic, so the other numbers come out the same.
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import time
 from pathlib import Path
@@ -52,6 +54,7 @@ def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
         info = folder.info()
         if all(info.get(k) == v for k, v in wanted.items()) and _has_on_station(folder.episodes_file):
             return info
+    folder.info_file.unlink(missing_ok=True)  # the cache is incomplete until the new info.json lands
     started = time.perf_counter()
     model, config = load_run_model(run.path)
     policy = TrainedPolicy(model, config.run.mode, config.run.algo)
@@ -64,7 +67,8 @@ def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES,
     info = {**wanted, "algo": config.run.algo, "mode": config.run.mode, "train_episodes": len(train_rows),
             "env_steps": int(model.num_timesteps), "gradient_steps": gradient_steps(model, config),
             "wall_seconds": float(train_rows["wall_seconds"].iloc[-1]) if len(train_rows) else 0.0,
-            "evaluation_seconds": time.perf_counter() - started}
+            "evaluation_seconds": time.perf_counter() - started,
+            "evaluated_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
     atomic_write_text(folder.info_file, json.dumps(info, indent=2) + "\n")
     return info
 

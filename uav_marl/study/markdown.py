@@ -183,14 +183,16 @@ def resources_text(data: StudyData) -> str:
 
 def wall_clock_text(data: StudyData) -> str:
     """The study's wall-clock over the trials it trained itself; those copied in are timed where they trained."""
-    minutes, trained = data.wall_clock_minutes(), len(data.trained_here())
+    (minutes, bounded), trained = data.wall_clock_minutes(), len(data.trained_here())
     copied = len(data.scores) // len(EVAL_SCENARIOS) - trained
     if not math.isfinite(minutes):
         return "not measured (every finished trial was copied in)"
-    if not copied:
-        return f"{minutes:.0f} min"
-    return (f"{minutes:.0f} min over the {_plural(trained, 'trial')} trained here (the {copied} copied in with "
-            "--reuse were timed where they trained: the budgets table)")
+    notes = [f"the {_plural(trained, 'trial')} trained here; the {copied} copied in with --reuse are timed where "
+             "they trained, in the budgets table"] if copied else []
+    if bounded:
+        notes.append(f"at least: {bounded} of them evaluated before info.json recorded when, taken to end after "
+                     "their training and evaluation seconds")
+    return f"{minutes:.0f} min" + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def machines_text(data: StudyData) -> str:

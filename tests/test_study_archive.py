@@ -3,7 +3,9 @@ curves so far of those still training."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import logging
 import pickle
 import shutil
 import zipfile
@@ -19,6 +21,7 @@ from uav_marl.cli import main
 from uav_marl.config import ConfigError, sha256
 from uav_marl.evaluation_dir import EvaluationDir
 from uav_marl.report import evaluated_run
+from uav_marl.study import archive as archive_module
 from uav_marl.study.archive import archive_study, archived_paths, curve_paths
 from uav_marl.study.engine import resume_study, run_study
 from uav_marl.study.final_eval import final_evaluation
@@ -29,6 +32,7 @@ from uav_marl.study.reuse import (
     finished_trials_by_config,
     recorded_copies,
     reuse_trials,
+    sources_used,
 )
 from uav_marl.study.spec import spec_from_dict
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
@@ -123,6 +127,8 @@ def test_an_archive_keeps_finished_trials_without_checkpoints_and_another_study_
     other, trials = started_study(tmp_path / "other")
     reused = reuse_trials(trials, other, finished_trials_by_config(archive.path))
     assert reused == {first.key: str(kept.path)}
+    assert sources_used(trials, reused, finished_trials_by_config(archive.path)) == {archive.path}
+    assert sources_used(trials, {}, finished_trials_by_config(archive.path)) == set()  # none taken, no record kept
     other.write_engine(EngineRecord(reused=reused, trial_configs=StudyDir.trial_configs(trials)))  # as `_start` does
     copied_model = other.run(first).final_policy
     copied_model.unlink()
@@ -201,6 +207,47 @@ def test_archive_mistakes_are_one_line_errors(tmp_path):
         archive_study(study.path, archive)
 
 
+def test_archiving_again_keeps_the_archives_drivers_and_a_refused_archive_changes_nothing(tmp_path, monkeypatch,
+                                                                                         caplog):
+    study, (first, _) = started_study(tmp_path / "study")
+    finish(study, first)
+    study.write_engine(study.read_engine().with_driver("tiny_archive-1", 2, 1, "this machine"))
+    archive = StudyDir(archive_study(study.path, tmp_path / "archive"))
+    # The archive also holds a driver of the study on a lost machine (the study was started again there).
+    lost = EngineRecord().with_driver("tiny_archive-0", 1, 1, "a lost machine")
+    record = archive.read_engine()
+    archive.write_engine(dataclasses.replace(record, experiments=(*lost.experiments, *record.experiments),
+                                             drivers={**lost.drivers, **record.drivers}))
+    study.write_engine(study.read_engine().with_driver("tiny_archive-2", 1, 1, "this machine"))
+    for _ in range(2):  # each driver once, the archive's earlier one first
+        archive_study(study.path, archive.path)
+        assert archive.read_engine().experiments == ("tiny_archive-0", "tiny_archive-1", "tiny_archive-2")
+    assert archive.read_engine().recorded("machine") == ["a lost machine", "this machine", "this machine"]
+    # A study whose finished trial differs from the archive's is refused before anything is written.
+    kept = archive.run(first)
+    manifest = json.loads(kept.manifest_file.read_text())
+    manifest["final_model"]["trained_sha256"] = "0" * 64
+    kept.manifest_file.write_text(json.dumps(manifest))
+    before = {p: p.read_bytes() for p in (archive.engine_file, archive.archive_file, archive.spec_file)}
+    with pytest.raises(ConfigError, match="final model differs"):
+        archive_study(study.path, archive.path)
+    assert {p: p.read_bytes() for p in before} == before
+    # A new archive is marked as one before its engine.json lands: stopped half-way, no driver trains into it.
+    def stopped_here(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(archive_module, "_archive_trial", stopped_here)
+    with pytest.raises(KeyboardInterrupt):
+        archive_study(study.path, tmp_path / "stopped")
+    with pytest.raises(ConfigError, match="is an archive"):
+        resume_study(tmp_path / "stopped")
+    # A source whose drivers' record cannot be read is left out of a continued record, with a warning.
+    (tmp_path / "stopped" / "engine.json").write_text("{not json")
+    with caplog.at_level(logging.WARNING):
+        assert continued_record(EngineRecord(), spec_from_dict(SPEC), [tmp_path / "stopped"]) == EngineRecord()
+    assert "its drivers' record is left out" in caplog.text
+
+
 TD3_SPEC = {**SPEC, "name": "tiny_td3_archive", "seeds": [0], "arms": {"td3": {"run": {"algo": "td3"}}}}
 
 
@@ -232,7 +279,7 @@ def test_an_archived_trial_acts_as_the_trained_model_from_a_fraction_of_its_byte
     cached = FinalEvalDir.of(kept).info()
     assert final_evaluation(kept.path, episodes=2) == cached
     again, reference = final_evaluation(kept.path, episodes=3), final_evaluation(done.path, episodes=3)
-    drop = ("evaluation_seconds",)
+    drop = ("evaluation_seconds", "evaluated_at")
     assert {k: v for k, v in again.items() if k not in drop} == {k: v for k, v in reference.items() if k not in drop}
     for name in ("episodes.csv", "sweep.csv"):
         assert (kept.final_eval_dir / name).read_bytes() == (done.final_eval_dir / name).read_bytes()

@@ -31,7 +31,7 @@ from uav_marl.study.collect import (
 )
 from uav_marl.study.figures import final_scores_figure
 from uav_marl.study.final_eval import final_evaluation
-from uav_marl.study.markdown import concurrency_text, render, wall_clock_text
+from uav_marl.study.markdown import concurrency_text, render, unrecorded_note, wall_clock_text
 from uav_marl.study.spec import load_spec, spec_from_dict
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir
 from uav_marl.train.config import make_train_config
@@ -197,6 +197,11 @@ def test_the_study_wall_clock_is_the_trials_trained_here_from_their_recorded_tim
     final.info_file.write_text(json.dumps({"wall_seconds": 600.0, "evaluation_seconds": 60.0}))
     assert data.wall_clock_minutes() == (11, 1)
     assert "at least: 1 of them evaluated before info.json recorded when" in wall_clock_text(data)
+    # A study that copied every trial and trained none has no drivers: said as such, not as an old record.
+    data.engine = EngineRecord(reused={t.key: "elsewhere" for t in data.trials})
+    assert unrecorded_note(data).startswith("No driver of this study has trained a trial")
+    assert wall_clock_text(data) == "not measured (every finished trial was copied in)"
+    assert unrecorded_note(dataclasses.replace(data, engine=EngineRecord())).startswith("The study started before")
 
 
 def test_a_final_evaluation_cached_without_on_station_figures_is_redone(tmp_path):

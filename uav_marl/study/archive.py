@@ -8,9 +8,11 @@ far of those still training:
 ::
 
     study.yaml                   the study's spec
-    engine.json                  the study's engine record (the trials' resolved configs), so that
+    engine.json                  the study's engine record (the trials' resolved configs; the drivers
+                                 of each archiving, earlier ones first), so that
                                  `uav-marl study report ARCHIVE` writes the report of what is here
-    ARCHIVE.md                   what is in the archive and what is not, trial by trial
+    ARCHIVE.md                   what is in the archive and what is not, trial by trial (written
+                                 first, so that no driver trains into a half-written archive)
     trials/<arm>/seed_<k>/       each finished, evaluated trial's run directory without its
         config.yaml                checkpoints, TensorBoard logs and lock files
         manifest.json              (its final_model entry names final_policy.zip, with the trained
@@ -47,6 +49,7 @@ import shutil
 from pathlib import Path
 
 from uav_marl.config import ConfigError, atomic_write_text, sha256
+from uav_marl.study.reuse import continued_record
 from uav_marl.study.spec import Trial
 from uav_marl.study.status import trial_state
 from uav_marl.study.studydir import StudyDir, trial_done
@@ -95,12 +98,18 @@ def archive_study(study_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
                               "directory, or that study's archive")
     elif archive.path.exists() and any(archive.path.iterdir()):
         raise ConfigError(f"{archive}: is not empty and holds no study; give a new or empty directory")
+    trials = source.trials(strict=False)
+    for trial in trials:  # before anything is written: a failed archive leaves the old one as it was
+        _check_same_model(source.run(trial), archive.run(trial))
     archive.path.mkdir(parents=True, exist_ok=True)
     archive.write_spec(spec)
+    if not archive.is_archive():  # marked before its engine.json lands, so that no driver ever trains into it
+        atomic_write_text(archive.archive_file, f"# Archive of the study '{spec.name}'\n\nBeing written by "
+                          f"`uav-marl study archive` from `{source.path}`.\n")
     engine = source.read_engine()
-    archive.write_engine(engine)
+    archive.write_engine(continued_record(engine, spec, [archive.path]) if archive.started() else engine)
     states = {}
-    for trial in source.trials(strict=False):
+    for trial in trials:
         line = _archive_trial(source, archive, trial, trial_state(source, trial, engine))
         if line == ARCHIVED and trial.key in engine.reused:  # said here too, not only in the report
             line += f" (copied into the study with --reuse from {engine.reused[trial.key]})"
@@ -113,8 +122,7 @@ def _archive_trial(source: StudyDir, archive: StudyDir, trial: Trial, state: str
     """Archive one trial of `source`, in `state` (`status.trial_state`; see the module); returns its line in
     ARCHIVE.md."""
     run, kept = source.run(trial), archive.run(trial)
-    if trial_done(kept):
-        _check_same_model(run, kept)
+    if trial_done(kept):  # the same model as the study's (`_check_same_model`, before any trial)
         _slim(kept, archive, trial)
         return ARCHIVED
     if trial_done(run):
@@ -133,7 +141,8 @@ def _archive_trial(source: StudyDir, archive: StudyDir, trial: Trial, state: str
 
 
 def _check_same_model(run: RunDir, kept: RunDir) -> None:
-    if run.finished() and run.trained_model_sha256() != kept.trained_model_sha256():
+    """A ConfigError if the archive's finished trial (`kept`) differs from the study's (`run`) finished one."""
+    if trial_done(kept) and run.finished() and run.trained_model_sha256() != kept.trained_model_sha256():
         raise ConfigError(f"{kept.path}: its final model differs from {run.path}'s; the two studies did not train "
                           "this trial the same (another code revision?); archive into a new directory")
 

@@ -36,7 +36,7 @@ from uav_marl.config import ConfigError
 from uav_marl.provenance import cpu_model
 from uav_marl.study.final_eval import FINAL_EPISODES, final_evaluation
 from uav_marl.study.progress import StudyProgress
-from uav_marl.study.reuse import continued_record, finished_trials_by_config, reuse_trials
+from uav_marl.study.reuse import continued_record, finished_trials_by_config, reuse_trials, sources_used
 from uav_marl.study.spec import StudySpec, Trial, load_spec
 from uav_marl.study.stopping import GracefulStop, clear_stop_requests
 from uav_marl.study.studydir import EngineRecord, StudyDir
@@ -299,7 +299,8 @@ def _start(spec: StudySpec, study: StudyDir, storage: str | None, address: str |
     if sources:
         logger.info(f"reused {len(reused)} of {len(trials)} trials from {', '.join(map(str, sources))}")
     engine = EngineRecord(storage=storage, address=address, reused=reused, trial_configs=study.trial_configs(trials))
-    engine = continued_record(engine, spec, sources)
+    supplied = sources_used(trials, reused, finished)
+    engine = continued_record(engine, spec, [s for s in sources if s in supplied])  # only where a trial came from
     study.write_engine(engine)
     return _launch(spec, trials, study, engine, max_concurrent, progress, address)
 

@@ -205,9 +205,12 @@ def machines_text(data: StudyData) -> str:
 
 
 def unrecorded_note(data: StudyData) -> str:
-    """A line for a study whose engine.json predates the record of its drivers."""
+    """A line for a study whose engine.json predates the record of its drivers, or that trained nothing itself."""
     if data.engine.drivers:
         return ""
+    if data.reused and not data.trained_here():
+        return ("No driver of this study has trained a trial: each finished one was copied in with `--reuse` "
+                "(below), and where, and how many at once, it ran is its own study's record.")
     return ("The study started before engine.json recorded its drivers, so where its trials ran, how many at once "
             "and with how many CPUs is not known; the wall-clock figures below are as measured there.")
 
@@ -334,7 +337,8 @@ def render(data: StudyData, *, aggregates: pd.DataFrame, pairs: pd.DataFrame, tt
     go_on = (f"This is an archive of the finished ones (`{data.study.ARCHIVE}`): train the rest with "
              f"`{data.study.rest_of_archive_command()}`" if data.study.is_archive() else
              f"Continue with `uav-marl study resume {data.study}`")
-    missing = (f"**Missing: {len(data.missing)} trials have not finished** ({', '.join(data.missing)}); every "
+    missing = (f"**Missing: {_plural(len(data.missing), 'trial')} {'has' if len(data.missing) == 1 else 'have'} "
+               f"not finished** ({', '.join(data.missing)}); every "
                f"number below leaves them out. {go_on}.\n\n" if data.missing else "")
     trials = (f"{len(data.scores) // len(EVAL_SCENARIOS)} finished trials: arms {', '.join(data.arms)} x seeds "
               f"{', '.join(map(str, sorted(data.scores['seed'].unique())))} (the spec's seeds: "

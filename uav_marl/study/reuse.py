@@ -98,17 +98,27 @@ def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]
     return copies
 
 
+def sources_used(trials: list[Trial], copies: Mapping[str, str], finished: dict[str, Path]) -> set[Path]:
+    """The study directories that supplied at least one of the `copies` (`reuse_trials`) from `finished`."""
+    return {finished[training_digest(t.config)].parents[2] for t in trials if t.key in copies}
+
+
 def continued_record(engine: EngineRecord, spec: StudySpec, sources: Sequence[Path]) -> EngineRecord:
     """`engine` with the drivers of the `sources` that hold this same study (its archive, or the
     study itself on another machine) before its own: a study continued on a new machine from its
-    archive still says where, and how many at a time, its earlier trials ran."""
+    archive still says where, and how many at a time, its earlier trials ran. A source whose record
+    cannot be read is left out, with a warning."""
     experiments, drivers = [], {}
     for source in sources:
         other = StudyDir(source)
-        if not (other.started() and other.spec().to_dict() == spec.to_dict()):
+        try:
+            if not (other.started() and other.spec().to_dict() == spec.to_dict()):
+                continue
+            earlier = other.read_engine()
+        except (ConfigError, OSError, ValueError) as err:
+            logger.warning(f"{source}: its drivers' record is left out ({str(err).splitlines()[0]})")
             continue
-        earlier = other.read_engine()
-        experiments += [name for name in earlier.experiments if name not in experiments]
+        experiments += [name for name in earlier.experiments if name not in (*experiments, *engine.experiments)]
         drivers |= {name: driver for name, driver in earlier.drivers.items() if name not in drivers}
     if experiments:
         logger.info(f"{spec.name}: continued from {len(experiments)} earlier drivers' record")

@@ -43,7 +43,10 @@ def _train_rows(run: RunDir) -> pd.DataFrame | None:
     path = run.metrics_csv("train")
     if not path.is_file():
         return None
-    rows = pd.read_csv(path, usecols=["episode", "wall_seconds"], on_bad_lines="skip").dropna()
+    try:
+        rows = pd.read_csv(path, usecols=["episode", "wall_seconds"], on_bad_lines="skip").dropna()
+    except pd.errors.EmptyDataError:  # created, its header not written yet (a run starting beside this read)
+        return None
     return rows if len(rows) else None
 
 
@@ -138,5 +141,6 @@ def study_status(study_dir: str | os.PathLike) -> str:
                      "(the last driver's).")
     if unknown:
         arms = sorted({key.split("/")[0] for key in unknown})
-        lines.append(f"Not estimated: {len(unknown)} trials of arms with no rate measured yet ({', '.join(arms)}).")
+        lines.append(f"Not estimated: {len(unknown)} {'trial' if len(unknown) == 1 else 'trials'} of arms with no "
+                     f"rate measured yet ({', '.join(arms)}).")
     return "\n".join(lines) + "\n"

@@ -53,6 +53,9 @@ def test_status_names_each_trials_state_and_the_time_left(tmp_path, monkeypatch,
         first.key: f"{archive / 'trials' / first.key}, copied there from {tmp_path / 'lost' / 'trials' / first.key}"}))
     copied = f"| ppo/seed_0 | finished and evaluated (copied in with --reuse from {archive}) |"
     assert copied in study_status(study.path)
+    study.write_engine(dataclasses.replace(study.read_engine(), reused={first.key: "a, hand-edited note"}))
+    assert "| ppo/seed_0 | finished and evaluated (copied in with --reuse from a, hand-edited note) |" in study_status(
+        study.path)  # no run directory named: the text as it is
     # Not started: no run directory.
     shutil.rmtree(study.run(second).path)
     assert "| ppo/seed_1 | not started | 0 / " in study_status(study.path)

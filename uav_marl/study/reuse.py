@@ -24,6 +24,9 @@ from uav_marl.train.rundir import RunDir
 
 logger = logging.getLogger(__name__)
 
+COPIED_THERE = ", copied there from "
+"""Between the steps of a `copy_provenance`."""
+
 
 def finished_trials_by_config(source: Path) -> dict[str, Path]:
     """{training digest: run directory} of `source`'s finished, evaluated trials; a trial whose
@@ -74,7 +77,14 @@ def copy_provenance(origin: Path, recorded: Mapping[str, str]) -> str:
         return str(origin)
     if earlier == str(origin) or earlier.startswith(f"{origin}, "):  # an archive that was its study's own source
         return earlier
-    return f"{origin}, copied there from {earlier}"
+    return f"{origin}{COPIED_THERE}{earlier}"
+
+
+def copied_from_study(provenance: str) -> str:
+    """The study directory a copy was taken from: the first step of its `copy_provenance`
+    ("<study>/trials/<arm>/seed_<k>[, copied there from ...]"), or the whole text where it names no run directory."""
+    first = Path(provenance.split(COPIED_THERE)[0])
+    return str(first.parents[2]) if len(first.parts) > 3 and first.parent.parent.name == "trials" else provenance
 
 
 def reuse_trials(trials: list[Trial], study: StudyDir, finished: dict[str, Path]) -> dict[str, str]:

@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from uav_marl.study.collect import evaluation_points
+from uav_marl.study.reuse import copied_from_study
 from uav_marl.study.spec import Trial
 from uav_marl.study.studydir import EngineRecord, FinalEvalDir, StudyDir, trial_done
 from uav_marl.tables import markdown_table
@@ -75,10 +76,10 @@ def trial_state(study: StudyDir, trial: Trial, engine: EngineRecord) -> str:
     """`trial`'s state in words, as `study status` and ARCHIVE.md say it (see the module)."""
     run = study.run(trial)
     if trial_done(run):
-        copied = engine.reused.get(trial.key)  # "<study>/trials/<arm>/seed_<k>[, copied there from ...]"
+        copied = engine.reused.get(trial.key)
         if copied is None:
             return "finished and evaluated"
-        return f"finished and evaluated (copied in with --reuse from {Path(copied.split(', ')[0]).parents[2]})"
+        return f"finished and evaluated (copied in with --reuse from {copied_from_study(copied)})"
     # The lock record first: a trial that has one needs no second read of its train.csv.
     if not run.path.is_dir() or (not run.lock_info_file.exists() and _train_rows(run) is None):
         return "not started"

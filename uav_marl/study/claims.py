@@ -212,10 +212,11 @@ def paper_trial_config(config: TrainConfig) -> tuple[TrainConfig, str]:
 
 
 def paper_cost_estimate(data: StudyData) -> pd.DataFrame:
-    """Estimated wall-clock of one trial per arm at the paper's budget, on the trials' machine: the
+    """Estimated wall-clock of one trial per arm at the paper's budget, on the machines its trials ran on: the
     `paper` study's trial of the arm's algorithm and mode (`paper_trial_config`), scaled from the rate
-    the arm's trials measured in what its algorithm's cost grows with (`Algorithm.cost_basis`:
-    gradient updates for off-policy algorithms, environment steps otherwise)."""
+    the arm's trials measured (their median, copied trials included) in what its algorithm's cost
+    grows with (`Algorithm.cost_basis`: gradient updates for off-policy algorithms, environment
+    steps otherwise)."""
     rows = []
     for arm in data.arms:
         spent = data.budgets[data.budgets["arm"] == arm]

@@ -115,7 +115,8 @@ $per_seed
 ## The `paper` study (not run here)
 
 `uav-marl study run paper` trains comparison's four arms at the paper's budget ($paper_budget). \
-Estimated cost per trial on the trials' machine, from the rates measured in this study ($concurrency, and \
+Estimated cost per trial on the machines the trials ran on (above), from the median rate over each arm's \
+trials in this study, copied ones included ($concurrency, and \
 whatever else ran beside them: alone, a trial runs faster), for the `paper` study's trial of each arm's \
 algorithm and mode:
 

@@ -196,7 +196,7 @@ def test_the_study_wall_clock_is_the_trials_trained_here_from_their_recorded_tim
     final = FinalEvalDir.of(data.study.run(data.trials[0]))
     final.info_file.write_text(json.dumps({"wall_seconds": 600.0, "evaluation_seconds": 60.0}))
     assert data.wall_clock_minutes() == (11, 1)
-    assert "at least: 1 of them evaluated before info.json recorded when" in wall_clock_text(data)
+    assert "at least: 1 evaluated before info.json recorded when" in wall_clock_text(data)
     # A study that copied every trial and trained none has no drivers: said as such, not as an old record.
     data.engine = EngineRecord(reused={t.key: "elsewhere" for t in data.trials})
     assert unrecorded_note(data).startswith("No driver of this study has trained a trial")

@@ -59,6 +59,10 @@ def test_status_names_each_trials_state_and_the_time_left(tmp_path, monkeypatch,
     # Not started: no run directory.
     shutil.rmtree(study.run(second).path)
     assert "| ppo/seed_1 | not started | 0 / " in study_status(study.path)
+    # A run just starting: its train.csv created, its header not yet written.
+    study.run(second).metrics_csv("train").parent.mkdir(parents=True)
+    study.run(second).metrics_csv("train").touch()
+    assert "| ppo/seed_1 | not started | 0 / " in study_status(study.path)
 
 
 def test_episode_rate_is_over_the_last_window():

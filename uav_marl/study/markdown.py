@@ -191,8 +191,8 @@ def wall_clock_text(data: StudyData) -> str:
     notes = [f"the {_plural(trained, 'trial')} trained here; the {copied} copied in with --reuse are timed where "
              "they trained, in the budgets table"] if copied else []
     if bounded:
-        notes.append(f"at least: {bounded} of them evaluated before info.json recorded when, taken to end after "
-                     "their training and evaluation seconds")
+        notes.append(f"at least: {bounded} evaluated before info.json recorded when, each taken to end after its "
+                     "training and evaluation seconds")
     return f"{minutes:.0f} min" + (f" ({'; '.join(notes)})" if notes else "")
 
 

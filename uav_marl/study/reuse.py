@@ -75,7 +75,7 @@ def copy_provenance(origin: Path, recorded: Mapping[str, str]) -> str:
     earlier = recorded.get(f"{origin.parent.name}/{origin.name}")
     if earlier is None:
         return str(origin)
-    if earlier == str(origin) or earlier.startswith(f"{origin}, "):  # an archive that was its study's own source
+    if earlier == str(origin) or earlier.startswith(f"{origin}{COPIED_THERE}"):  # an archive, its study's own source
         return earlier
     return f"{origin}{COPIED_THERE}{earlier}"
 

@@ -16,6 +16,7 @@ Run:  python examples/edge_share.py ~/studies/comparison [more studies or run di
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,8 @@ def edge_row(label: str, policy, config, episodes: int, from_step: int) -> dict:
         rows, trajectories = run_episodes(policy, config, scenario, episodes, record=True)
         edge = np.mean([at_edge(t.uav_position[from_step:], config) for t in trajectories], axis=(0, 1))
         row[f"{scenario} R_fair"] = float(np.mean([r["r_fair"] for r in rows]))
-        row[f"{scenario} on station"] = float(np.nanmean([r["r_fair_on_station"] for r in rows]))
+        on_station = [r["r_fair_on_station"] for r in rows if np.isfinite(r["r_fair_on_station"])]
+        row[f"{scenario} on station"] = float(np.mean(on_station)) if on_station else math.nan  # never on station
         row[f"{scenario} on edge per UAV"] = " / ".join(f"{share:.0%}" for share in edge)
     return row
 

@@ -103,6 +103,7 @@ def test_edge_share_parking_reference_holds_the_chosen_uavs_on_the_long_edge():
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a run never on station is nan, said without a warning
 def test_edge_share_example_tables_every_finished_run(smoke_runs, capsys, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["edge_share.py", *map(str, smoke_runs), "--from-step", "0", "--parked", "2"])
     edge_share_example().main()

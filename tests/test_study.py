@@ -151,7 +151,10 @@ def test_rliable_aggregates_match_hand_computations():
     assert p == pytest.approx(hand_probability_of_improvement(x, y))
     assert 0.0 <= low <= p <= high <= 1.0
     assert stats.probability_of_improvement(x + 100, y)[0] == 1.0
-    assert stats.aggregate_intervals({"x": x})["x"] == estimates["x"]  # fixed random state
+    # A fixed random state per arm: an arm's interval is the same whatever other arms are beside it.
+    assert stats.aggregate_intervals({"x": x})["x"] == estimates["x"]
+    assert stats.aggregate_intervals({"y": y})["y"] == estimates["y"]
+    assert stats.aggregate_intervals({"y": y, "x": x[:5]})["y"] == estimates["y"]
     ratio, low, high = stats.std_ratio(x, y)
     assert ratio == pytest.approx(np.std(x.mean(1), ddof=1) / np.std(y.mean(1), ddof=1))
     assert stats.verdict(0.6, 0.9, 0.5) == "holds" and stats.verdict(0.1, 0.4, 0.5) == "does not hold"

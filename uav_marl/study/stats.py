@@ -59,18 +59,22 @@ def _reproducible(func: Callable) -> Callable:
     return wrapper
 
 
-@_reproducible
 def aggregate_intervals(scores: Mapping[str, np.ndarray], reps: int | None = None) -> dict[str, dict[str, float]]:
-    """{arm: {iqm, iqm_low, iqm_high, mean, mean_low, mean_high}} over runs x tasks."""
+    """{arm: {iqm, iqm_low, iqm_high, mean, mean_low, mean_high}} over runs x tasks; each arm is
+    bootstrapped on its own from the fixed random state, so its interval depends on its scores
+    alone (not on which other arms, or how many seeds of them, the report holds)."""
+    return {arm: _arm_intervals(x, reps=reps) for arm, x in scores.items()}
 
+
+@_reproducible
+def _arm_intervals(x: np.ndarray, reps: int | None = None) -> dict[str, float]:
     def both(x: np.ndarray) -> np.ndarray:
         return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
 
-    points, intervals = rly.get_interval_estimates(dict(scores), both, reps=reps, random_state=_state())
-    return {arm: {"iqm": float(points[arm][0]), "iqm_low": float(intervals[arm][0, 0]),
-                  "iqm_high": float(intervals[arm][1, 0]), "mean": float(points[arm][1]),
-                  "mean_low": float(intervals[arm][0, 1]), "mean_high": float(intervals[arm][1, 1])}
-            for arm in scores}
+    points, intervals = rly.get_interval_estimates({"arm": x}, both, reps=reps, random_state=_state())
+    (point,), (interval,) = points.values(), intervals.values()
+    return {"iqm": float(point[0]), "iqm_low": float(interval[0, 0]), "iqm_high": float(interval[1, 0]),
+            "mean": float(point[1]), "mean_low": float(interval[0, 1]), "mean_high": float(interval[1, 1])}
 
 
 @_reproducible
